@@ -1,0 +1,155 @@
+"""Control priors: a deterministic controller turned into a Gaussian over actions.
+
+A *controller* is any batched, deterministic function of sensor entries that
+returns an action in [-1, 1]. :class:`ControlPrior` propagates sensor noise
+through it by Monte-Carlo sampling: it tiles the sensors N times, perturbs the
+noisy ones with N(0, sigma_model^2), calls the controller once on the
+[N, *batch] tensordict and summarises the N actions by their mean and standard
+deviation, floored at sigma_d so that the prior never collapses to a point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Protocol, Union, runtime_checkable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from bcf_trl.exceptions import ConfigError
+
+ControllerOutput = Union[torch.Tensor, tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
+ScaleLike = Union[float, Sequence[float], torch.Tensor]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A deterministic, batched controller psi(sensors) -> action in [-1, 1].
+
+    Attributes:
+        in_keys: the tensordict entries it reads (``("sensors", ...)`` keys).
+        noise_keys: the subset of ``in_keys`` that carry sensor noise.
+        action_dim: size of the action it returns.
+
+    Calling it on a tensordict of any batch shape returns a tensor of shape
+    ``[*batch, action_dim]`` with finite entries in [-1, 1], or a tuple of that
+    tensor and a mapping of per-sample diagnostics (each ``[*batch]``), such as
+    an IK solver's "no solution" flag.
+    """
+
+    in_keys: list[NestedKey]
+    noise_keys: list[NestedKey]
+    action_dim: int
+
+    def __call__(self, sensors: TensorDictBase) -> ControllerOutput: ...
+
+
+def split_controller_output(output: ControllerOutput) -> tuple[torch.Tensor, Mapping[str, torch.Tensor]]:
+    """Returns (action, diagnostics) from whatever a controller returned."""
+    if isinstance(output, tuple):
+        action, info = output
+        return action, info
+    return output, {}
+
+
+def _as_positive_tensor(name: str, value: ScaleLike, allow_zero: bool) -> torch.Tensor:
+    tensor = torch.as_tensor(value, dtype=torch.float32)
+    if not torch.isfinite(tensor).all():
+        raise ConfigError(f"{name}: must be finite, got {value!r}")
+    bad = tensor < 0 if allow_zero else tensor <= 0
+    if bad.any():
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name}: must be {bound}, got {value!r}")
+    return tensor
+
+
+class ControlPrior(TensorDictModuleBase):
+    """Turns a deterministic controller into a Gaussian by Monte-Carlo sampling.
+
+    Args:
+        controller: the deterministic controller.
+        sigma_d: floor of the prior's standard deviation, a scalar or one value
+            per action dimension (> 0).
+        sigma_model: standard deviation of the sensor noise: a scalar for all
+            noisy sensors, or a mapping from sensor key to a scalar or a tensor
+            broadcastable to that sensor's last dimension (>= 0).
+        num_samples: N, the number of Monte-Carlo samples (>= 1).
+        generator: optional torch generator for the sensor noise.
+
+    Reads ``controller.in_keys``; writes ``prior_loc`` and ``prior_scale`` and,
+    when the controller reports diagnostics, ``("prior_info", name)`` (boolean
+    flags are OR-ed over the samples, numbers averaged).
+    """
+
+    def __init__(
+        self,
+        controller: Controller,
+        sigma_d: ScaleLike,
+        sigma_model: ScaleLike | Mapping[NestedKey, ScaleLike] = 0.0,
+        num_samples: int = 32,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(num_samples, int) or isinstance(num_samples, bool) or num_samples < 1:
+            raise ConfigError(f"mc_samples: must be an integer >= 1, got {num_samples!r}")
+        self.controller = controller
+        self.in_keys = list(controller.in_keys)
+        self.out_keys = ["prior_loc", "prior_scale"]
+        self.num_samples = num_samples
+        self.generator = generator
+        sigma_d_tensor = _as_positive_tensor("sigma_d", sigma_d, allow_zero=False)
+        if sigma_d_tensor.ndim > 1 or sigma_d_tensor.numel() not in (1, controller.action_dim):
+            raise ConfigError(
+                f"sigma_d: expected a scalar or {controller.action_dim} values, got shape "
+                f"{tuple(sigma_d_tensor.shape)}"
+            )
+        self.register_buffer("sigma_d", sigma_d_tensor)
+        noise_keys = list(getattr(controller, "noise_keys", controller.in_keys))
+        if isinstance(sigma_model, Mapping):
+            unknown = [k for k in sigma_model if k not in noise_keys]
+            if unknown:
+                raise ConfigError(f"sigma_model: keys {unknown} are not noisy sensors of the controller {noise_keys}")
+            per_key = {k: _as_positive_tensor(f"sigma_model[{k}]", v, allow_zero=True) for k, v in sigma_model.items()}
+        else:
+            value = _as_positive_tensor("sigma_model", sigma_model, allow_zero=True)
+            per_key = {k: value for k in noise_keys}
+        # Keys whose noise is identically zero are left untouched (and unsampled).
+        self._sigma_model = {k: v for k, v in per_key.items() if bool((v > 0).any())}
+
+    def sigma_model(self) -> dict[NestedKey, torch.Tensor]:
+        """The non-zero sensor noise levels, by sensor key."""
+        return dict(self._sigma_model)
+
+    def _tiled_noisy_sensors(self, tensordict: TensorDictBase) -> TensorDictBase:
+        sensors = tensordict.select(*self.in_keys)
+        tiled = sensors.expand(self.num_samples, *sensors.batch_size).clone()
+        for key, sigma in self._sigma_model.items():
+            clean = tiled.get(key)
+            noise = torch.randn(clean.shape, generator=self.generator, dtype=clean.dtype, device=clean.device)
+            tiled.set(key, clean + noise * sigma.to(clean))
+        return tiled
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tiled = self._tiled_noisy_sensors(tensordict)
+        actions, info = split_controller_output(self.controller(tiled))
+        # Mean as first sample plus the mean deviation from it: exact when all
+        # samples agree (sigma_model = 0) and better conditioned in float32.
+        anchor = actions[0]
+        deviation = actions - anchor
+        loc = anchor + deviation.mean(0)
+        std = (actions - loc).pow(2).mean(0).sqrt()  # N^-1 normalisation, as in the paper
+        scale = torch.maximum(std, self.sigma_d.to(std).expand_as(std))
+        tensordict.set("prior_loc", loc)
+        tensordict.set("prior_scale", scale)
+        for name, value in info.items():
+            reduced = value.any(0) if value.dtype == torch.bool else value.float().mean(0)
+            tensordict.set(("prior_info", name), reduced)
+        return tensordict
+
+    @torch.no_grad()
+    def deterministic_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The controller's own action on the noiseless sensors (deploy mode ``prior``)."""
+        action, _ = split_controller_output(self.controller(tensordict.select(*self.in_keys)))
+        return action
