@@ -1,0 +1,144 @@
+"""Gaussian fusion: the product of experts and the moments of an ensemble.
+
+Both functions take standard deviations (not variances), stack the experts or
+members along ``dim`` and broadcast over every other dimension.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+# A prior action of exactly +-1 has no pre-squash image; clipping it keeps
+# atanh finite while a dominant prior still executes (almost) its own action.
+PRIOR_ACTION_CLIP = 1.0 - 1e-3
+PRIOR_SPACES = ("atanh", "raw")
+
+
+def _check_pair(locs: torch.Tensor, scales: torch.Tensor) -> None:
+    if locs.shape != scales.shape:
+        raise ValueError(f"locs and scales must have the same shape, got {tuple(locs.shape)} and {tuple(scales.shape)}")
+    if not bool((scales > 0).all()):
+        raise ValueError("scales must be strictly positive (standard deviations)")
+
+
+def _normalised_dim(dim: int, ndim: int) -> int:
+    if not -ndim <= dim < ndim:
+        raise ValueError(f"dim={dim} is out of range for tensors with {ndim} dimensions")
+    return dim % ndim
+
+
+def fuse_gaussians(
+    locs: torch.Tensor,
+    scales: torch.Tensor,
+    weights: torch.Tensor | None = None,
+    dim: int = 0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised (weighted) product of K independent Gaussians.
+
+    With precisions ``w_k / sigma_k^2``: ``sigma^2 = 1 / sum_k w_k / sigma_k^2`` and
+    ``mu = sigma^2 * sum_k w_k mu_k / sigma_k^2``.
+
+    Args:
+        locs: expert means stacked along ``dim``.
+        scales: expert standard deviations, same shape as ``locs``, all > 0.
+        weights: optional non-negative precision weights broadcastable to
+            ``locs`` (MCF's gate: ``(alpha, 1 - alpha)``); ``None`` means 1 each.
+            Along ``dim`` at least one weight must be positive.
+        dim: the expert dimension.
+
+    Returns:
+        ``(loc, scale)`` of the fused Gaussian, with ``dim`` reduced.
+    """
+    _check_pair(locs, scales)
+    dim = _normalised_dim(dim, locs.ndim)
+    # Precisions relative to the most certain expert: the ratios lie in (0, 1],
+    # so nothing overflows for scales anywhere in [1e-6, 1e6] in float32.
+    log_scales = scales.log()
+    min_log_scale = log_scales.amin(dim=dim, keepdim=True)
+    relative_precision = torch.exp(-2.0 * (log_scales - min_log_scale))
+    if weights is not None:
+        weights = torch.as_tensor(weights, dtype=locs.dtype, device=locs.device)
+        try:
+            weights = torch.broadcast_to(weights, locs.shape)
+        except RuntimeError as err:
+            raise ValueError(f"weights of shape {tuple(weights.shape)} do not broadcast to {tuple(locs.shape)}") from err
+        if bool((weights < 0).any()) or not bool(torch.isfinite(weights).all()):
+            raise ValueError("weights must be finite and non-negative")
+        if not bool((weights.sum(dim=dim) > 0).all()):
+            raise ValueError("weights must have a positive entry along the expert dimension")
+        relative_precision = relative_precision * weights
+    total = relative_precision.sum(dim=dim, keepdim=True)
+    share = relative_precision / total
+    loc = (share * locs).sum(dim=dim)
+    scale = (torch.exp(min_log_scale) / total.sqrt()).squeeze(dim)
+    return loc, scale
+
+
+def mixture_moments(locs: torch.Tensor, scales: torch.Tensor, dim: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and standard deviation of the uniform mixture of Gaussians.
+
+    ``mu = mean_m mu_m``; ``sigma^2 = mean_m sigma_m^2 + mean_m (mu_m - mu)^2``: the
+    spread term is computed from deviations, which stays accurate in float32
+    when ``|mu| >> sigma`` (the ``E[sigma^2 + mu^2] - mu^2`` form cancels).
+
+    Args:
+        locs: member means stacked along ``dim``.
+        scales: member standard deviations, same shape, all > 0.
+        dim: the member dimension.
+
+    Returns:
+        ``(loc, scale)`` of the moment-matched Gaussian, with ``dim`` reduced.
+    """
+    _check_pair(locs, scales)
+    dim = _normalised_dim(dim, locs.ndim)
+    loc = locs.mean(dim=dim)
+    spread = (locs - loc.unsqueeze(dim)).pow(2).mean(dim=dim)
+    variance = scales.pow(2).mean(dim=dim) + spread
+    return loc, variance.sqrt()
+
+
+def prior_to_presquash(prior_loc: torch.Tensor, prior_space: str) -> torch.Tensor:
+    """Maps a prior action in [-1, 1] to the space where fusion happens.
+
+    ``atanh``: the pre-squash space of the policy, so that a dominant prior
+    executes its own action after ``tanh``. ``raw``: the action itself, as the
+    original BCF code did (a dominant prior then executes ``tanh(action)``).
+    """
+    if prior_space == "atanh":
+        return torch.atanh(prior_loc.clamp(-PRIOR_ACTION_CLIP, PRIOR_ACTION_CLIP))
+    if prior_space == "raw":
+        return prior_loc
+    raise ValueError(f"prior_space: expected one of {PRIOR_SPACES}, got {prior_space!r}")
+
+
+class FusionModule(TensorDictModuleBase):
+    """Fuses the policy and prior Gaussians into ``loc``/``scale``.
+
+    Reads ``policy_loc``, ``policy_scale`` (pre-squash) and ``prior_loc``,
+    ``prior_scale`` (the prior's action statistics); writes ``loc``, ``scale``
+    (pre-squash) and ``prior_share``, the prior's fraction of the fused
+    precision per action dimension (1: the prior decides, 0: the policy does).
+
+    Args:
+        prior_space: ``"atanh"`` (default) or ``"raw"``; see :func:`prior_to_presquash`.
+    """
+
+    def __init__(self, prior_space: str = "atanh") -> None:
+        super().__init__()
+        if prior_space not in PRIOR_SPACES:
+            raise ValueError(f"prior_space: expected one of {PRIOR_SPACES}, got {prior_space!r}")
+        self.prior_space = prior_space
+        self.in_keys = ["policy_loc", "policy_scale", "prior_loc", "prior_scale"]
+        self.out_keys = ["loc", "scale", "prior_share"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
+        locs = torch.stack([tensordict.get("policy_loc"), prior_loc])
+        scales = torch.stack([tensordict.get("policy_scale"), tensordict.get("prior_scale")])
+        loc, scale = fuse_gaussians(locs, scales, dim=0)
+        tensordict.set("loc", loc)
+        tensordict.set("scale", scale)
+        tensordict.set("prior_share", (scale / scales[1]).pow(2))
+        return tensordict

@@ -1,0 +1,123 @@
+"""The BCF policy: ensemble actor -> mixture -> control prior -> fusion -> squashed action.
+
+It is one ``TensorDictModuleBase``, runnable by any TorchRL collector. Under
+``ExplorationType.RANDOM`` it samples ``u ~ N(loc, scale)`` and emits
+``tanh(u)``; under any other exploration type it emits ``tanh(loc)``. The
+deploy mode selects which Gaussian ``(loc, scale)`` is:
+
+- ``bcf``: the product of the policy's and the prior's Gaussians;
+- ``policy``: the ensemble's moment-matched Gaussian alone;
+- ``prior``: none; the controller's own action on the noiseless sensors.
+
+A sample whose ensemble output is not finite falls back to the prior's
+Gaussian; ``fallback`` marks it so that training and deployment can count it.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from bcf_trl.ensemble import EnsembleActor
+from bcf_trl.exceptions import ConfigError
+from bcf_trl.fusion import FusionModule, prior_to_presquash
+from bcf_trl.priors.base import ControlPrior
+
+DEPLOY_MODES = ("bcf", "policy", "prior")
+
+
+def squash_sample(loc: torch.Tensor, scale: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """``tanh(u)`` with ``u ~ N(loc, scale^2)`` under RANDOM exploration, else ``tanh(loc)``."""
+    if exploration_type() == ExplorationType.RANDOM:
+        noise = torch.randn(loc.shape, generator=generator, dtype=loc.dtype, device=loc.device)
+        return torch.tanh(loc + scale * noise)
+    return torch.tanh(loc)
+
+
+class BCFPolicy(TensorDictModuleBase):
+    """Bayesian Controller Fusion as a TorchRL policy.
+
+    Args:
+        ensemble_actor: computes ``ensemble_*`` and ``policy_loc/policy_scale``.
+        prior: the Monte-Carlo control prior, writes ``prior_loc/prior_scale``.
+        prior_space: where the prior's mean enters the fusion (``atanh`` or ``raw``).
+        mode: deploy mode, one of ``bcf``, ``policy``, ``prior``.
+
+    Writes ``action`` (always finite, in [-1, 1]), ``loc``/``scale`` (the
+    pre-squash Gaussian acted on), ``prior_share`` (the prior's fraction of
+    the fused precision; 1 in ``prior`` mode, 0 in ``policy`` mode) and
+    ``fallback`` (``[*batch, 1]`` bool).
+    """
+
+    def __init__(
+        self,
+        ensemble_actor: EnsembleActor,
+        prior: ControlPrior,
+        prior_space: str = "atanh",
+        mode: str = "bcf",
+    ) -> None:
+        super().__init__()
+        self.ensemble_actor = ensemble_actor
+        self.prior = prior
+        self.fusion = FusionModule(prior_space)
+        self.prior_space = prior_space
+        self.mode = mode
+        self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
+        self.out_keys = [
+            *ensemble_actor.out_keys,
+            *prior.out_keys,
+            "loc",
+            "scale",
+            "prior_share",
+            "fallback",
+            "action",
+        ]
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        if value not in DEPLOY_MODES:
+            raise ConfigError(f"mode: expected one of {DEPLOY_MODES}, got {value!r}")
+        self._mode = value
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._mode == "prior":
+            return self._prior_action(tensordict)
+        self.ensemble_actor(tensordict)
+        self.prior(tensordict)
+        finite = tensordict.get("policy_finite")
+        if self._mode == "bcf":
+            self.fusion(tensordict)
+            loc, scale = tensordict.get("loc"), tensordict.get("scale")
+            share = tensordict.get("prior_share")
+        else:
+            loc, scale = tensordict.get("policy_loc"), tensordict.get("policy_scale")
+            share = torch.zeros_like(loc)
+        prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
+        loc = torch.where(finite, loc, prior_loc)
+        scale = torch.where(finite, scale, tensordict.get("prior_scale"))
+        share = torch.where(finite, share, torch.ones_like(share))
+        action = squash_sample(loc, scale)
+        # Last line of defence: a non-finite value here can only come from the
+        # controller itself; a zero command is the safe stop.
+        action_ok = torch.isfinite(action).all(-1, keepdim=True)
+        action = torch.where(action_ok, action, torch.zeros_like(action))
+        tensordict.set("loc", loc)
+        tensordict.set("scale", scale)
+        tensordict.set("prior_share", share)
+        tensordict.set("fallback", ~finite | ~action_ok)
+        tensordict.set("action", action)
+        return tensordict
+
+    def _prior_action(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self.prior.deterministic_action(tensordict)
+        action_ok = torch.isfinite(action).all(-1, keepdim=True)
+        tensordict.set("action", torch.where(action_ok, action, torch.zeros_like(action)))
+        tensordict.set("prior_share", torch.ones_like(action))
+        tensordict.set("fallback", ~action_ok)
+        return tensordict
