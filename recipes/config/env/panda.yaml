@@ -1,0 +1,15 @@
+# Franka Panda maximum-manipulability reacher (bcf_trl.envs.panda.PandaReachEnv).
+name: panda
+batch_size: []
+device: cpu
+max_episode_steps: 200        # 10 s at control_dt; the paper's 1000 steps cost 5x the frames
+control_dt: 0.05              # s
+goal_threshold: 0.05          # m, flange-to-goal distance counted as reached
+goal_region:                  # base frame, metres; the paper's training region (+x half)
+  x: [0.3, 0.6]
+  y: [-0.4, 0.4]
+  z: [0.15, 0.6]
+velocity_cap: null            # rad/s cap on every joint (e.g. 1.74 to deploy as in the paper)
+init_joint_margin: 0.2        # rad kept from each joint limit at reset
+init_table_clearance: 0.05    # m kept between every link and the table at reset
+init_max_tries: 10000         # rejection-sampling budget per reset
