@@ -247,7 +247,8 @@ class NavigationEnv(EnvBase):
         terminated = self._collision.copy()
 
         def t(array: np.ndarray, *shape: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-            return torch.from_numpy(np.ascontiguousarray(array).reshape(*b, *shape)).to(dtype)
+            # A copy: state arrays are updated in place and a rollout keeps every step's tensors.
+            return torch.from_numpy(np.array(array, copy=True).reshape(*b, *shape)).to(dtype)
 
         source = {
             "observation": t(observation, self.laser_bins + 4),

@@ -2,10 +2,16 @@
 
 The model holds a disc robot (slide x, slide y, hinge yaw, driven by writing
 joint velocities), four wall slots and a fixed number of box and cylinder
-obstacle slots. A reset moves obstacles by writing model fields
-(``geom_pos``, ``geom_quat``, ``geom_size`` and the bounding volumes); unused
-slots are parked below the floor, removed from collisions and from the laser's
-geom group, so one compiled model serves every arena.
+obstacle slots. A reset moves obstacles by writing model fields (``body_pos``,
+``body_quat``, ``geom_size`` and the geom bounding volumes); unused slots are
+parked below the floor, removed from collisions and from the laser's geom
+group, so one compiled model serves every arena.
+
+Each slot is its own static body with one geom at its origin, compiled at the
+largest size it may take. Ray casting culls with per-body bounding-volume
+trees built at compile time: moving a body keeps its tree valid (it lives in
+the body frame) and shrinking a geom inside a larger tree stays conservative,
+whereas moving geoms of the world body would leave its tree stale.
 
 Contacts are generated only on penetration (zero margin), and the task stops
 the robot at the first penetrating contact, before the constraint solver ever
@@ -28,6 +34,8 @@ LASER_GROUP = 0  # walls and active obstacles: what the laser sees
 ROBOT_GROUP = 1
 PARKED_GROUP = 3  # unused slots, invisible to the laser
 _PARK_Z = -50.0
+# Compile-time extent of every slot: the largest half-size any obstacle or wall may take.
+MAX_HALF_EXTENT = 12.0
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,7 @@ class SceneIndex:
         walls: [4] geom ids of the walls (+x, -x, +y, -y).
         boxes: [MAX_BOXES] geom ids of the box slots.
         cylinders: [MAX_CYLINDERS] geom ids of the cylinder slots.
+        wall_bodies, box_bodies, cylinder_bodies: the bodies carrying those geoms.
     """
 
     robot_body: int
@@ -47,6 +56,9 @@ class SceneIndex:
     walls: np.ndarray
     boxes: np.ndarray
     cylinders: np.ndarray
+    wall_bodies: np.ndarray
+    box_bodies: np.ndarray
+    cylinder_bodies: np.ndarray
 
 
 def build_model(robot_radius: float, laser_height: float, timestep: float) -> tuple[mujoco.MjModel, SceneIndex]:
@@ -71,31 +83,28 @@ def build_model(robot_radius: float, laser_height: float, timestep: float) -> tu
 
     world = spec.worldbody
     for name in ("wall_px", "wall_nx", "wall_py", "wall_ny"):
-        world.add_geom(
+        world.add_body(name=name).add_geom(
             name=name,
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[WALL_THICKNESS / 2, 1.0, OBSTACLE_HEIGHT / 2],
-            pos=[0.0, 0.0, OBSTACLE_HEIGHT / 2],
+            size=[MAX_HALF_EXTENT, MAX_HALF_EXTENT, OBSTACLE_HEIGHT / 2],
             group=LASER_GROUP,
             rgba=[0.45, 0.45, 0.5, 1.0],
         )
     for i in range(MAX_BOXES):
-        world.add_geom(
+        world.add_body(name=f"box_{i}", pos=[0.0, 0.0, _PARK_Z]).add_geom(
             name=f"box_{i}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[0.1, 0.1, OBSTACLE_HEIGHT / 2],
-            pos=[0.0, 0.0, _PARK_Z],
+            size=[MAX_HALF_EXTENT, MAX_HALF_EXTENT, OBSTACLE_HEIGHT / 2],
             group=PARKED_GROUP,
             contype=0,
             conaffinity=0,
             rgba=[0.7, 0.4, 0.3, 1.0],
         )
     for i in range(MAX_CYLINDERS):
-        world.add_geom(
+        world.add_body(name=f"cylinder_{i}", pos=[0.0, 0.0, _PARK_Z]).add_geom(
             name=f"cylinder_{i}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[0.1, OBSTACLE_HEIGHT / 2, 0.0],
-            pos=[0.0, 0.0, _PARK_Z],
+            size=[MAX_HALF_EXTENT, OBSTACLE_HEIGHT / 2, 0.0],
             group=PARKED_GROUP,
             contype=0,
             conaffinity=0,
@@ -120,21 +129,29 @@ def build_model(robot_radius: float, laser_height: float, timestep: float) -> tu
     def gid(name: str) -> int:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
 
+    def bid(name: str) -> int:
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+
     index = SceneIndex(
         robot_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot"),
         robot_geom=gid("robot"),
         walls=np.array([gid(n) for n in ("wall_px", "wall_nx", "wall_py", "wall_ny")]),
         boxes=np.array([gid(f"box_{i}") for i in range(MAX_BOXES)]),
         cylinders=np.array([gid(f"cylinder_{i}") for i in range(MAX_CYLINDERS)]),
+        wall_bodies=np.array([bid(n) for n in ("wall_px", "wall_nx", "wall_py", "wall_ny")]),
+        box_bodies=np.array([bid(f"box_{i}") for i in range(MAX_BOXES)]),
+        cylinder_bodies=np.array([bid(f"cylinder_{i}") for i in range(MAX_CYLINDERS)]),
     )
     return model, index
 
 
-def _set_geom(model: mujoco.MjModel, geom: int, pos: tuple, yaw: float, half_extents: tuple, size: tuple) -> None:
-    model.geom_pos[geom] = pos
-    model.geom_quat[geom] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+def _place(model: mujoco.MjModel, body: int, geom: int, pos: tuple, yaw: float, half_extents: tuple, size: tuple) -> None:
+    if max(half_extents[:2]) > MAX_HALF_EXTENT:
+        raise ValueError(f"obstacle half extent {max(half_extents[:2])} exceeds MAX_HALF_EXTENT={MAX_HALF_EXTENT}")
+    model.body_pos[body] = pos
+    model.body_quat[body] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
     model.geom_size[geom] = size
-    # Bounding volumes are compile-time products; keep them in step with the new size.
+    # Geom bounding volumes are compile-time products; keep them in step with the new size.
     model.geom_aabb[geom] = (0.0, 0.0, 0.0, *half_extents)
     model.geom_rbound[geom] = math.sqrt(sum(h * h for h in half_extents))
     model.geom_contype[geom] = 1
@@ -142,8 +159,8 @@ def _set_geom(model: mujoco.MjModel, geom: int, pos: tuple, yaw: float, half_ext
     model.geom_group[geom] = LASER_GROUP
 
 
-def _park(model: mujoco.MjModel, geom: int) -> None:
-    model.geom_pos[geom] = (0.0, 0.0, _PARK_Z)
+def _park(model: mujoco.MjModel, body: int, geom: int) -> None:
+    model.body_pos[body] = (0.0, 0.0, _PARK_Z)
     model.geom_contype[geom] = 0
     model.geom_conaffinity[geom] = 0
     model.geom_group[geom] = PARKED_GROUP
@@ -166,17 +183,17 @@ def apply_layout(model: mujoco.MjModel, index: SceneIndex, layout: Layout) -> No
         ((0.0, hy + t, hz), (hx + 2 * t, t, hz)),
         ((0.0, -hy - t, hz), (hx + 2 * t, t, hz)),
     )
-    for geom, (pos, half) in zip(index.walls, walls):
-        _set_geom(model, int(geom), pos, 0.0, half, half)
-    for slot, geom in enumerate(index.boxes):
+    for body, geom, (pos, half) in zip(index.wall_bodies, index.walls, walls):
+        _place(model, int(body), int(geom), pos, 0.0, half, half)
+    for slot, (body, geom) in enumerate(zip(index.box_bodies, index.boxes)):
         if slot < len(layout.boxes):
             cx, cy, bx, by, yaw = layout.boxes[slot]
-            _set_geom(model, int(geom), (cx, cy, hz), float(yaw), (bx, by, hz), (bx, by, hz))
+            _place(model, int(body), int(geom), (cx, cy, hz), float(yaw), (bx, by, hz), (bx, by, hz))
         else:
-            _park(model, int(geom))
-    for slot, geom in enumerate(index.cylinders):
+            _park(model, int(body), int(geom))
+    for slot, (body, geom) in enumerate(zip(index.cylinder_bodies, index.cylinders)):
         if slot < len(layout.cylinders):
             cx, cy, radius = layout.cylinders[slot]
-            _set_geom(model, int(geom), (cx, cy, hz), 0.0, (radius, radius, hz), (radius, hz, 0.0))
+            _place(model, int(body), int(geom), (cx, cy, hz), 0.0, (radius, radius, hz), (radius, hz, 0.0))
         else:
-            _park(model, int(geom))
+            _park(model, int(body), int(geom))
