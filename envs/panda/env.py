@@ -41,6 +41,8 @@ class PandaReachEnv(EnvBase):
         goal_region: goal box ``{x: [lo, hi], y: [lo, hi], z: [lo, hi]}`` in the base frame.
         velocity_cap: optional cap in rad/s on every joint's velocity scale (e.g. 1.74
             for deployment); None uses the Panda's limits.
+        init_spread: initial joints are sampled uniformly within this distance (rad) of
+            the ready pose; None samples the whole range inside the limit margin.
         init_joint_margin: initial joints are sampled at least this far (rad) from their limits.
         init_table_clearance: initial configurations keep every link at least this far
             (m) from the table, and are free of self-collision.
@@ -63,6 +65,7 @@ class PandaReachEnv(EnvBase):
         goal_threshold: float = 0.05,
         goal_region: Mapping[str, Sequence[float]] | None = None,
         velocity_cap: float | None = None,
+        init_spread: float | None = 1.0,
         init_joint_margin: float = 0.2,
         init_table_clearance: float = 0.05,
         init_max_tries: int = 10000,
@@ -89,6 +92,13 @@ class PandaReachEnv(EnvBase):
         self.init_joint_margin = non_negative_float("init_joint_margin", init_joint_margin)
         if np.any(self.q_max - self.q_min <= 2 * self.init_joint_margin):
             raise ConfigError(f"init_joint_margin: {init_joint_margin} leaves no room inside the joint limits")
+        self.init_low = self.q_min + self.init_joint_margin
+        self.init_high = self.q_max - self.init_joint_margin
+        if init_spread is not None:
+            spread = positive_float("init_spread", init_spread)
+            ready = np.asarray(kin.Q_READY)
+            self.init_low = np.maximum(self.init_low, ready - spread)
+            self.init_high = np.minimum(self.init_high, ready + spread)
         self.init_table_clearance = non_negative_float("init_table_clearance", init_table_clearance)
         self.init_max_tries = positive_int("init_max_tries", init_max_tries)
 
@@ -137,9 +147,8 @@ class PandaReachEnv(EnvBase):
         self._rng = np.random.default_rng(seed)
 
     def _sample_configuration(self, world: PandaKinematics) -> np.ndarray:
-        low, high = self.q_min + self.init_joint_margin, self.q_max - self.init_joint_margin
         for _ in range(self.init_max_tries):
-            q = self._rng.uniform(low, high)
+            q = self._rng.uniform(self.init_low, self.init_high)
             world.set_configuration(q)
             report = world.contacts()
             if not report.collision and report.table_distance >= self.init_table_clearance:

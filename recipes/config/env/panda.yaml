@@ -10,6 +10,7 @@ goal_region:                  # base frame, metres; the paper's training region 
   y: [-0.4, 0.4]
   z: [0.15, 0.6]
 velocity_cap: null            # rad/s cap on every joint (e.g. 1.74 to deploy as in the paper)
+init_spread: 1.0             # rad around the ready pose (null: the whole range)
 init_joint_margin: 0.2        # rad kept from each joint limit at reset
 init_table_clearance: 0.05    # m kept between every link and the table at reset
 init_max_tries: 10000         # rejection-sampling budget per reset
