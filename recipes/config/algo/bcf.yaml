@@ -1,0 +1,3 @@
+# Bayesian Controller Fusion: explore and deploy with the product of the
+# ensemble's Gaussian and the control prior's Gaussian.
+name: bcf

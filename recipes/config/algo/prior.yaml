@@ -1,0 +1,2 @@
+# The control prior alone (evaluation only: nothing is trained).
+name: prior

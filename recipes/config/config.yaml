@@ -1,0 +1,66 @@
+# Bayesian Controller Fusion on top of ensemble SAC (DESIGN §2). Every
+# hyper-parameter of the method lives here; override any of them from the
+# command line, e.g. `python recipes/bcf_sac.py env=panda members=5 sigma_d=0.8`.
+defaults:
+  - env: nav
+  - algo: bcf
+  - prior: ${env}          # the task's default prior: prior/nav.yaml -> apf, prior/panda.yaml -> rrmc
+  - _self_
+
+seed: 0
+resume: false              # continue from <run dir>/checkpoint.pt
+progress: true             # tqdm bar
+
+# --- BCF (DESIGN §2)
+members: 10                # M, ensemble size
+sigma_d: ${prior.sigma_d}  # std floor of the control prior (action units), scalar or one per action
+sigma_model: ${prior.sigma_model}  # sensor-noise std of the Monte-Carlo prior (sensor units)
+mc_samples: 32             # N, Monte-Carlo samples of the prior
+prior_space: atanh         # atanh: fuse in the policy's pre-squash space; raw: as the original code
+
+network:
+  actor_hidden: [256, 256]
+  critic_hidden: [256, 256]
+  prior_fn_scale: null     # randomized prior functions: scale of a fixed random net per member
+
+optim:
+  batch_size: 100          # per member: each update draws [members, batch_size]
+  utd: 0.25                # gradient updates per collected frame
+  lr: 1.0e-3
+  gamma: 0.99
+  polyak: 0.995
+  alpha_init: 1.0
+  warmup_frames: 1000      # frames collected before the first update
+  loss_function: l2
+
+buffer:
+  size: 1000000
+  memmap: false            # LazyMemmapStorage in the run folder instead of RAM
+
+collector:
+  total_frames: 12000
+  frames_per_batch: 100
+  env_batch: 1             # worlds stepped per collector call
+  workers: 1               # > 1: MultiSyncCollector
+
+eval:
+  every_frames: 3000
+  episodes: 10             # one batched world per episode
+  seed: 12345              # the same evaluation episodes at every evaluation and for every mode
+  modes: [policy, bcf, prior]
+
+checkpoint_every: 3000     # frames; also written at exit and on SIGINT / SIGTERM
+
+logger:
+  backend: csv             # csv | tensorboard | wandb | none (metrics.csv is always written)
+  every_frames: 500
+  experiment: null
+
+hydra:
+  run:
+    dir: runs/${env.name}/${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${env.name}_${algo.name}_seed${seed}
+  job:
+    chdir: false

@@ -1,0 +1,3 @@
+# Default prior of env=nav.
+defaults:
+  - apf

@@ -1,0 +1,3 @@
+# Default prior of env=panda.
+defaults:
+  - rrmc

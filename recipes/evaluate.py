@@ -1,0 +1,37 @@
+"""Evaluate deploy modes (prior / policy / BCF) on seeded episodes; print DESIGN §4 JSON.
+
+    python recipes/evaluate.py env=nav checkpoint=runs/.../checkpoint.pt episodes=20 seed=0
+    python recipes/evaluate.py env=nav checkpoint=PATH env.arena_file=envs/navigation/arenas/office.yaml
+    python recipes/evaluate.py env=panda checkpoint=PATH 'env.goal_region.x=[-0.6,-0.3]'
+    python recipes/evaluate.py env=nav algo=prior prior=apf episodes=50 seed=0
+
+The evaluation conditions (env.* options) come from the command line; the
+agent (members, networks, prior, sigma_d, ...) from the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from cli import check_group_choices, one_line_errors
+
+
+@hydra.main(config_path="config", config_name="evaluate", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    with one_line_errors():
+        from bcf_trl.evaluate_cli import run_evaluation
+
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
+        result = run_evaluation(OmegaConf.to_container(cfg, resolve=True), run_dir)
+        print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    check_group_choices(sys.argv[1:])
+    main()

@@ -1,0 +1,123 @@
+"""Validation of a run configuration: every bad value is reported by its field name.
+
+Nothing is clamped or corrected: a value out of its range is an error.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from bcf_trl.envs import ENV_NAMES
+from bcf_trl.exceptions import ConfigError
+from bcf_trl.fusion import PRIOR_SPACES
+from bcf_trl.priors import PRIOR_NAMES
+
+ALGO_NAMES = ("bcf", "prior")
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+DEPLOY_MODES = ("policy", "bcf", "prior")
+
+
+def _get(cfg: Mapping[str, Any], field: str) -> Any:
+    node: Any = cfg
+    for part in field.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            raise ConfigError(f"{field}: missing from the configuration")
+        node = node[part]
+    return node
+
+
+def _integer(cfg, field: str, minimum: int) -> int:
+    value = _get(cfg, field)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ConfigError(f"{field}: must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _number(cfg, field: str, low: float, high: float = float("inf"), low_open: bool = True, high_open: bool = False) -> float:
+    value = _get(cfg, field)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{field}: must be a number, got {value!r}")
+    too_low = value <= low if low_open else value < low
+    too_high = value >= high if high_open else value > high
+    if too_low or too_high:
+        left, right = ("(" if low_open else "["), (")" if high_open else "]")
+        raise ConfigError(f"{field}: must lie in {left}{low}, {high}{right}, got {value!r}")
+    return float(value)
+
+
+def _positive_values(cfg, field: str, allow_zero: bool) -> None:
+    value = _get(cfg, field)
+    values = list(value.values()) if isinstance(value, Mapping) else value
+    values = values if isinstance(values, Sequence) and not isinstance(values, str) else [values]
+    flat: list[Any] = []
+    for v in values:
+        flat.extend(v if isinstance(v, Sequence) and not isinstance(v, str) else [v])
+    for v in flat:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or (v < 0 if allow_zero else v <= 0):
+            bound = ">= 0" if allow_zero else "> 0"
+            raise ConfigError(f"{field}: every value must be {bound}, got {value!r}")
+
+
+def _choice(cfg, field: str, choices: Sequence[str]) -> str:
+    value = _get(cfg, field)
+    if value not in choices:
+        raise ConfigError(f"{field}: unknown value {value!r}; choose one of {list(choices)}")
+    return value
+
+
+def validate_task(cfg: Mapping[str, Any]) -> None:
+    """Checks the env / prior / fusion fields (what evaluation needs)."""
+    env_name = _choice(cfg, "env.name", ENV_NAMES)
+    _choice(cfg, "algo.name", ALGO_NAMES)
+    prior_name = _choice(cfg, "prior.name", sorted(PRIOR_NAMES))
+    if PRIOR_NAMES[prior_name] != env_name:
+        raise ConfigError(f"prior.name: {prior_name!r} is a prior for env={PRIOR_NAMES[prior_name]}, not env={env_name}")
+    _positive_values(cfg, "sigma_d", allow_zero=False)
+    _positive_values(cfg, "sigma_model", allow_zero=True)
+    _integer(cfg, "mc_samples", 1)
+    _choice(cfg, "prior_space", PRIOR_SPACES)
+    _integer(cfg, "members", 1)
+    for field in ("network.actor_hidden", "network.critic_hidden"):
+        hidden = _get(cfg, field)
+        if not isinstance(hidden, Sequence) or not hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in hidden):
+            raise ConfigError(f"{field}: must be a non-empty list of positive integers, got {hidden!r}")
+    if _get(cfg, "network.prior_fn_scale") is not None:
+        _number(cfg, "network.prior_fn_scale", 0.0)
+
+
+def validate_training(cfg: Mapping[str, Any]) -> None:
+    """Checks every field a training run reads."""
+    validate_task(cfg)
+    if _get(cfg, "algo.name") == "prior":
+        raise ConfigError("algo.name: 'prior' has nothing to train; use recipes/evaluate.py algo=prior")
+    _integer(cfg, "seed", 0)
+    batch = _integer(cfg, "optim.batch_size", 1)
+    _number(cfg, "optim.utd", 0.0)
+    _number(cfg, "optim.lr", 0.0)
+    _number(cfg, "optim.gamma", 0.0, 1.0)
+    _number(cfg, "optim.polyak", 0.0, 1.0, low_open=False, high_open=True)
+    _number(cfg, "optim.alpha_init", 0.0)
+    _integer(cfg, "optim.warmup_frames", 0)
+    _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))
+    size = _integer(cfg, "buffer.size", 1)
+    if size < batch:
+        raise ConfigError(f"buffer.size: must be >= optim.batch_size ({batch}), got {size}")
+    total = _integer(cfg, "collector.total_frames", 1)
+    per_batch = _integer(cfg, "collector.frames_per_batch", 1)
+    env_batch = _integer(cfg, "collector.env_batch", 1)
+    if per_batch % env_batch:
+        raise ConfigError(f"collector.frames_per_batch: must be a multiple of collector.env_batch ({env_batch}), got {per_batch}")
+    _integer(cfg, "collector.workers", 1)
+    for field in ("checkpoint_every", "eval.every_frames", "logger.every_frames"):
+        every = _integer(cfg, field, 1)
+        if every % per_batch:
+            raise ConfigError(f"{field}: must be a multiple of collector.frames_per_batch ({per_batch}), got {every}")
+    _integer(cfg, "eval.episodes", 1)
+    modes = _get(cfg, "eval.modes")
+    for mode in modes:
+        if mode not in DEPLOY_MODES:
+            raise ConfigError(f"eval.modes: unknown mode {mode!r}; choose from {list(DEPLOY_MODES)}")
+    _choice(cfg, "logger.backend", LOGGER_BACKENDS)
+    del total

@@ -1,0 +1,68 @@
+"""The evaluation run behind ``recipes/evaluate.py``: a checkpoint, or the prior alone."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from bcf_trl.agent import make_agent
+from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.config import DEPLOY_MODES, validate_task
+from bcf_trl.evaluation import evaluate_modes, format_table
+from bcf_trl.exceptions import ConfigError
+from bcf_trl.training import make_task_env
+
+
+def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """The configuration the agent is built from, and the checkpoint state (None for algo=prior)."""
+    if cfg["algo"]["name"] == "prior":
+        validate_task(cfg)
+        return dict(cfg), None
+    if not cfg.get("checkpoint"):
+        raise ConfigError("checkpoint: required unless algo=prior (e.g. checkpoint=runs/.../checkpoint.pt)")
+    state = load_checkpoint(cfg["checkpoint"], expect_env=cfg["env"]["name"])
+    # The agent is the checkpoint's; the evaluation conditions are the caller's.
+    agent_cfg = {**state["config"], "env": cfg["env"]}
+    validate_task(agent_cfg)
+    return agent_cfg, state
+
+
+def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
+    """Evaluates the requested deploy modes and writes ``eval.json`` (and figures with ``plot``)."""
+    episodes, seed = cfg["episodes"], cfg["seed"]
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError(f"episodes: must be an integer >= 1, got {episodes!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: must be an integer >= 0, got {seed!r}")
+    agent_cfg, state = _eval_config(cfg)
+    modes = cfg.get("modes") or (["prior"] if state is None else ["prior", "policy", "bcf"])
+    for mode in modes:
+        if mode not in DEPLOY_MODES:
+            raise ConfigError(f"modes: unknown mode {mode!r}; choose from {list(DEPLOY_MODES)}")
+    if state is None and modes != ["prior"]:
+        raise ConfigError("modes: algo=prior evaluates only the prior; pass a checkpoint for policy and bcf")
+    env = make_task_env(agent_cfg, episodes)
+    agent = make_agent(agent_cfg, env)
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+    summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=bool(cfg.get("plot")))
+    result = {
+        "env": agent_cfg["env"]["name"],
+        "algo": cfg["algo"]["name"],
+        "prior": agent_cfg["prior"]["name"],
+        "checkpoint": cfg.get("checkpoint"),
+        "episodes": episodes,
+        "seed": seed,
+        "modes": summaries,
+    }
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.get("plot"):
+        from bcf_trl.deployment_plots import plot_deployment
+
+        result["figures"] = [str(p) for p in plot_deployment(env, agent.policy, rollouts, run_dir)]
+    (run_dir / "eval.json").write_text(json.dumps(result, indent=2))
+    print(format_table(summaries))
+    return result

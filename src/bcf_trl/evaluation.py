@@ -1,0 +1,86 @@
+"""Deterministic evaluation of the deploy modes on a batch of episodes.
+
+Every mode is rolled out from the same seeded initial states (paired
+comparison: the same starts, goals and layouts), with
+``ExplorationType.DETERMINISTIC``, and scored by the task's own
+``episode_metrics`` / ``summarize``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from bcf_trl.policies import BCFPolicy
+
+
+@torch.no_grad()
+def rollout_mode(env: EnvBase, policy: BCFPolicy, mode: str, seed: int) -> TensorDictBase:
+    """One deterministic episode per world of ``env`` in deploy mode ``mode``."""
+    previous = policy.mode
+    policy.mode = mode
+    try:
+        env.set_seed(seed)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return env.rollout(env.max_episode_steps, policy, break_when_any_done=False)
+    finally:
+        policy.mode = previous
+
+
+def evaluate_modes(
+    env: EnvBase,
+    policy: BCFPolicy,
+    modes: Sequence[str],
+    seed: int,
+    keep_rollouts: bool = False,
+) -> tuple[dict[str, dict[str, Any]], dict[str, TensorDictBase]]:
+    """Scores each deploy mode on one episode per world of ``env``.
+
+    Args:
+        env: a batched task env; its batch size is the number of episodes.
+        policy: the BCF policy (its mode is restored afterwards).
+        modes: deploy modes to evaluate (``prior``, ``policy``, ``bcf``).
+        seed: seeds the env before each mode, so all modes see the same episodes.
+        keep_rollouts: also return the rollouts (for plots).
+
+    Returns:
+        ``({mode: summary}, {mode: rollout})``; the summaries have the task's
+        DESIGN §4 keys plus ``fallback_rate`` (share of steps that fell back
+        to the prior) and ``prior_share_mean``.
+    """
+    summaries: dict[str, dict[str, Any]] = {}
+    rollouts: dict[str, TensorDictBase] = {}
+    for mode in modes:
+        rollout = rollout_mode(env, policy, mode, seed)
+        summary = dict(env.summarize(env.episode_metrics(rollout)))
+        summary["fallback_rate"] = float(rollout.get("fallback").float().mean())
+        summary["prior_share_mean"] = float(rollout.get("prior_share").float().mean())
+        summaries[mode] = summary
+        if keep_rollouts:
+            rollouts[mode] = rollout
+    return summaries, rollouts
+
+
+def format_table(summaries: dict[str, dict[str, Any]]) -> str:
+    """A plain-text table: one row per mode, one column per metric."""
+    modes = list(summaries)
+    columns = [k for k in summaries[modes[0]] if not isinstance(summaries[modes[0]][k], (dict, list))]
+
+    def cell(value: Any) -> str:
+        if value is None:
+            return "-"
+        if isinstance(value, float):
+            return f"{value:.3f}"
+        return str(value)
+
+    widths = [max(len(c), *(len(cell(summaries[m][c])) for m in modes)) for c in columns]
+    header = "mode    " + "  ".join(c.rjust(w) for c, w in zip(columns, widths))
+    lines = [header, "-" * len(header)]
+    for mode in modes:
+        lines.append(f"{mode:<8}" + "  ".join(cell(summaries[mode][c]).rjust(w) for c, w in zip(columns, widths)))
+    return "\n".join(lines)

@@ -1,0 +1,303 @@
+"""The training loop the recipes call: collector -> replay buffer -> ensemble SAC updates.
+
+Determinism and resume: training is cut into segments of ``checkpoint_every``
+frames. Each segment starts by seeding the collector's env with
+``seed + segment`` and resetting it, and each checkpoint is written at a
+segment boundary with every RNG state. A run resumed from a boundary
+checkpoint therefore replays exactly what the uninterrupted run does: same
+transitions, same minibatches, same parameters (on CPU). A checkpoint written
+on SIGINT / SIGTERM mid-segment resumes correctly too, but starts a new
+segment early, so it is not bit-identical to an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import signal
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType
+from torchrl.record.loggers import get_logger
+from tqdm import tqdm
+
+from bcf_trl.agent import Agent, make_agent
+from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
+from bcf_trl.config import validate_training
+from bcf_trl.envs import make_env
+from bcf_trl.evaluation import evaluate_modes, format_table
+from bcf_trl.metrics_log import MetricsCSV
+from bcf_trl.plotting import plot_learning_curve
+
+# What the loss reads; the rest of the policy's output is diagnostics.
+TRANSITION_KEYS = [
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+]
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_states() -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def set_rng_states(states: Mapping[str, Any]) -> None:
+    torch.set_rng_state(states["torch"])
+    np.random.set_state(states["numpy"])
+    random.setstate(states["python"])
+
+
+def make_task_env(cfg: Mapping[str, Any], batch: int) -> EnvBase:
+    """The task of ``cfg.env`` with ``batch`` worlds."""
+    options = {k: v for k, v in cfg["env"].items() if k != "name"}
+    options["batch_size"] = [batch]
+    return make_env(cfg["env"]["name"], **options)
+
+
+def make_replay_buffer(cfg: Mapping[str, Any], run_dir: Path) -> ReplayBuffer:
+    """A uniform replay buffer; memory-mapped on disk when ``buffer.memmap``."""
+    size = cfg["buffer"]["size"]
+    if cfg["buffer"]["memmap"]:
+        storage = LazyMemmapStorage(size, scratch_dir=str(run_dir / "buffer"))
+    else:
+        storage = LazyTensorStorage(size)
+    return ReplayBuffer(storage=storage)
+
+
+class Trainer:
+    """Trains BCF as configured by ``cfg`` into ``run_dir``.
+
+    Args:
+        cfg: the run configuration, a plain nested mapping (validated here).
+        run_dir: the run folder; holds config.yaml, metrics.csv,
+            learning_curve.png, checkpoint.pt and eval.json.
+    """
+
+    def __init__(self, cfg: Mapping[str, Any], run_dir: str | Path) -> None:
+        validate_training(cfg)
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.checkpoint_path = self.run_dir / "checkpoint.pt"
+        self.seed = int(cfg["seed"])
+        seed_everything(self.seed)
+        collector_cfg = cfg["collector"]
+        self.train_env = make_task_env(cfg, collector_cfg["env_batch"])
+        self.eval_env = make_task_env(cfg, cfg["eval"]["episodes"])
+        self.agent: Agent = make_agent(cfg, self.train_env)
+        self.buffer = make_replay_buffer(cfg, self.run_dir)
+        self.frames = 0
+        self.updates = 0
+        self.last_checkpoint_frames = -1
+        self.total_frames = int(collector_cfg["total_frames"])
+        self.frames_per_batch = int(collector_cfg["frames_per_batch"])
+        self._stop_requested = False
+        self._diagnostics: dict[str, float] = {}
+        if cfg.get("resume", False):
+            self._restore()
+        self.metrics = MetricsCSV(self.run_dir / "metrics.csv", truncate_after=self.frames if cfg.get("resume") else None)
+        self.logger = self._make_logger()
+        self.collector = self._make_collector()
+
+    # ----------------------------------------------------------------- wiring
+    def _make_collector(self):
+        workers = self.cfg["collector"]["workers"]
+        common = dict(
+            frames_per_batch=self.frames_per_batch,
+            total_frames=-1,
+            exploration_type=ExplorationType.RANDOM,
+            auto_register_policy_transforms=False,
+        )
+        if workers > 1:
+            env_fns = [lambda: make_task_env(self.cfg, self.cfg["collector"]["env_batch"]) for _ in range(workers)]
+            return MultiSyncCollector(env_fns, self.agent.policy, **common)
+        return Collector(self.train_env, self.agent.policy, **common)
+
+    def _make_logger(self):
+        backend = self.cfg["logger"]["backend"]
+        if backend == "none":
+            return None
+        return get_logger(backend, logger_name=str(self.run_dir / "logs"), experiment_name=self.cfg["logger"].get("experiment") or "bcf")
+
+    def _start_segment(self) -> None:
+        """Seeds and resets the collector's envs: the start of a reproducible segment."""
+        segment = self.frames // self.cfg["checkpoint_every"]
+        self.collector.set_seed(self.seed + 1 + segment)
+        self.collector.reset()
+
+    # ------------------------------------------------------------ checkpoints
+    def _checkpoint(self) -> None:
+        save_checkpoint(
+            self.checkpoint_path,
+            {
+                "config": self.cfg,
+                "env_name": self.cfg["env"]["name"],
+                "frames": self.frames,
+                "updates": self.updates,
+                "agent": self.agent.state_dict(),
+                "buffer": self.buffer.state_dict(),
+                "rng": rng_states(),
+            },
+        )
+        self.last_checkpoint_frames = self.frames
+
+    def _restore(self) -> None:
+        state = load_checkpoint(self.checkpoint_path, expect_env=self.cfg["env"]["name"], expect_config=self.cfg)
+        self.agent.load_state_dict(state["agent"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.frames = int(state["frames"])
+        self.updates = int(state["updates"])
+        self.last_checkpoint_frames = self.frames
+        set_rng_states(state["rng"])
+
+    # --------------------------------------------------------------- training
+    def _update(self, count: int) -> dict[str, float]:
+        members, batch = self.cfg["members"], self.cfg["optim"]["batch_size"]
+        agent = self.agent
+        totals: dict[str, float] = {}
+        for _ in range(count):
+            sample = self.buffer.sample(members * batch).reshape(members, batch)
+            out = agent.loss(sample)
+            total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+            agent.optimiser.zero_grad(set_to_none=True)
+            total.backward()
+            agent.optimiser.step()
+            agent.target_updater.step()
+            self.updates += 1
+            for key in ("loss_actor", "loss_qvalue", "loss_alpha"):
+                totals[key] = totals.get(key, 0.0) + float(out[key].detach()) / count
+            totals["alpha_mean"] = float(out["alpha"].mean())
+            totals["entropy_mean"] = float(out["entropy"].mean())
+        return totals
+
+    def _record_batch(self, data: TensorDictBase) -> None:
+        d = self._diagnostics
+        d["frames"] = d.get("frames", 0) + data.numel()
+        d["policy_scale"] = d.get("policy_scale", 0.0) + float(data["policy_scale"].mean(-1).sum())
+        d["prior_share"] = d.get("prior_share", 0.0) + float(data["prior_share"].mean(-1).sum())
+        d["fallbacks"] = d.get("fallbacks", 0) + int(data["fallback"].sum())
+        d["reward"] = d.get("reward", 0.0) + float(data["next", "reward"].sum())
+        d["episodes"] = d.get("episodes", 0) + int(data["next", "done"].sum())
+        for flag in ("collision", "joint_limit"):
+            if ("next", flag) in data.keys(True):
+                d[flag + "s"] = d.get(flag + "s", 0) + int(data["next", flag].sum())
+
+    def _flush_diagnostics(self) -> dict[str, float]:
+        d, self._diagnostics = self._diagnostics, {}
+        frames = max(d.get("frames", 0), 1)
+        row = {
+            "train/policy_scale": d.get("policy_scale", 0.0) / frames,
+            "train/prior_share": d.get("prior_share", 0.0) / frames,
+            "train/fallbacks": d.get("fallbacks", 0),
+            "train/reward_per_step": d.get("reward", 0.0) / frames,
+            "train/episodes": d.get("episodes", 0),
+        }
+        for flag in ("collisions", "joint_limits"):
+            if flag in d:
+                row["train/" + flag] = d[flag]
+        return row
+
+    def evaluate(self, keep_rollouts: bool = False):
+        return evaluate_modes(self.eval_env, self.agent.policy, self.cfg["eval"]["modes"], seed=self.cfg["eval"]["seed"], keep_rollouts=keep_rollouts)
+
+    def _evaluate_and_log(self) -> dict[str, dict[str, Any]]:
+        summaries, _ = self.evaluate()
+        self._log({f"eval/{mode}/{k}": v for mode, s in summaries.items() for k, v in s.items() if isinstance(v, (int, float))})
+        self._last_eval = (self.frames, summaries)
+        return summaries
+
+    def _log(self, row: Mapping[str, Any]) -> None:
+        self.metrics.write({"frames": self.frames, "updates": self.updates, **row})
+        if self.logger is not None:
+            for key, value in row.items():
+                if isinstance(value, (int, float)) and value is not None and math.isfinite(value):
+                    self.logger.log_scalar(key, value, step=self.frames)
+
+    def _request_stop(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
+        self._stop_requested = True
+
+    def train(self) -> dict[str, Any]:
+        """Runs to ``collector.total_frames``, evaluates, writes the run folder; returns eval.json's content."""
+        cfg = self.cfg
+        previous_handlers = {sig: signal.signal(sig, self._request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        warmup = cfg["optim"]["warmup_frames"]
+        utd = cfg["optim"]["utd"]
+        update_credit = 0.0
+        started = time.perf_counter()
+        start_frames = self.frames
+        try:
+            self._start_segment()
+            iterator = iter(self.collector)
+            bar = tqdm(total=self.total_frames, initial=self.frames, desc="frames", dynamic_ncols=True, disable=not cfg.get("progress", True))
+            while self.frames < self.total_frames and not self._stop_requested:
+                data = next(iterator)
+                flat = data.reshape(-1)
+                self.buffer.extend(flat.select(*TRANSITION_KEYS))
+                self.frames += flat.numel()
+                bar.update(flat.numel())
+                self._record_batch(flat)
+                losses: dict[str, float] = {}
+                if self.frames >= warmup and len(self.buffer) >= cfg["optim"]["batch_size"]:
+                    update_credit += utd * flat.numel()
+                    count = int(update_credit)
+                    update_credit -= count
+                    losses = self._update(count) if count else {}
+                if self.frames % cfg["logger"]["every_frames"] == 0:
+                    row = {**self._flush_diagnostics(), **{f"loss/{k}": v for k, v in losses.items()}}
+                    row["time/frames_per_s"] = (self.frames - start_frames) / (time.perf_counter() - started)
+                    self._log(row)
+                if self.frames % cfg["eval"]["every_frames"] == 0:
+                    summaries = self._evaluate_and_log()
+                    bar.set_postfix({m: round(s.get("success_rate", 0.0), 2) for m, s in summaries.items()})
+                if self.frames % cfg["checkpoint_every"] == 0:
+                    self._checkpoint()
+                    self._start_segment()
+                    update_credit = 0.0
+            bar.close()
+        finally:
+            if self.frames > self.last_checkpoint_frames:
+                self._checkpoint()
+            for sig, handler in previous_handlers.items():
+                signal.signal(sig, handler)
+            self.collector.shutdown()
+        return self.finish(interrupted=self._stop_requested)
+
+    def finish(self, interrupted: bool = False) -> dict[str, Any]:
+        """Final evaluation, eval.json and the learning curve."""
+        last_frames, summaries = getattr(self, "_last_eval", (None, None))
+        if last_frames != self.frames:
+            summaries = self._evaluate_and_log()
+        result = {
+            "env": self.cfg["env"]["name"],
+            "algo": self.cfg["algo"]["name"],
+            "prior": self.cfg["prior"]["name"],
+            "frames": self.frames,
+            "episodes": self.cfg["eval"]["episodes"],
+            "seed": self.cfg["eval"]["seed"],
+            "interrupted": interrupted,
+            "modes": summaries,
+        }
+        (self.run_dir / "eval.json").write_text(json.dumps(result, indent=2))
+        plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png", title=f"BCF on {self.cfg['env']['name']}")
+        self.table = format_table(summaries)
+        return result
