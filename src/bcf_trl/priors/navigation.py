@@ -133,8 +133,8 @@ class APFController:
         # Vortex: the repulsion turned by 90 degrees toward the more open half of the scan.
         openness = (laser * (sin > 0)).sum(-1) - (laser * (sin < 0)).sum(-1)
         side = torch.where(openness >= 0, 1.0, -1.0).to(laser)
-        force_x = att_x + rep_x - self.vortex_gain * side * rep_y
-        force_y = att_y + rep_y + self.vortex_gain * side * rep_x
+        force_x = att_x + rep_x + self.vortex_gain * side * rep_y
+        force_y = att_y + rep_y - self.vortex_gain * side * rep_x
         heading = torch.atan2(force_y, force_x)
         # Free length of the corridor the disc sweeps when driving straight ahead.
         lateral = (laser * sin).abs()
