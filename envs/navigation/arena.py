@@ -237,7 +237,7 @@ def _region(value: Any, source: str, field: str, half: np.ndarray) -> np.ndarray
     if not (lo < hi).all():
         raise _fail(source, field, f"needs xmin < xmax and ymin < ymax, got {value!r}")
     if (lo < -half - 1e-9).any() or (hi > half + 1e-9).any():
-        raise _fail(source, field, f"{value!r} lies outside the arena [{-half.tolist()}, {half.tolist()}]")
+        raise _fail(source, field, f"{value!r} lies outside the arena [{(-half).tolist()}, {half.tolist()}]")
     return np.stack([lo, hi])
 
 
@@ -274,7 +274,7 @@ def _parse_obstacle(entry: Any, source: str, field: str, half: np.ndarray) -> tu
         raise _fail(source, f"{field}.type", f"expected 'box' or 'cylinder', got {kind!r}")
     reach = np.abs(center) + extent + jitter
     if (reach > half + 1e-9).any():
-        raise _fail(source, field, f"obstacle (with its jitter) reaches outside the arena [-{half.tolist()}, {half.tolist()}]")
+        raise _fail(source, field, f"obstacle (with its jitter) reaches outside the arena [{(-half).tolist()}, {half.tolist()}]")
     return kind, geometry, jitter
 
 
