@@ -173,31 +173,47 @@ class PandaReachEnv(EnvBase):
         return {"ee": ee, "manipulability": manip, "collision": collision, "distance": distance}
 
     def _output(self, state: dict[str, np.ndarray], extra: dict[str, np.ndarray]) -> TensorDictBase:
-        shape = self.batch_size
-        f32 = lambda x, d: torch.as_tensor(x, dtype=torch.float32, device=self.device).reshape(*shape, d)  # noqa: E731
-        flag = lambda x: torch.as_tensor(x, dtype=torch.bool, device=self.device).reshape(*shape, 1)  # noqa: E731
+        # One float and one bool conversion per call, then views: converting each
+        # entry on its own costs more than the physics at this size.
         ee = state["ee"]
-        observation = np.concatenate([self._q, self._qdot, self._goal - ee, ee], axis=-1)
         goal_reached = state["distance"] < self.goal_threshold
+        reward = extra.get("reward", np.zeros(self.num_worlds))
+        floats = torch.from_numpy(
+            np.concatenate(
+                [self._q, self._qdot, self._goal - ee, ee, self._goal,
+                 state["manipulability"][:, None], state["distance"][:, None], reward[:, None]],
+                axis=-1,
+            ).astype(np.float32)
+        ).to(self.device)
+        bools = torch.from_numpy(
+            np.stack(
+                [state["collision"], goal_reached, extra["joint_limit"], extra["terminated"], extra["truncated"],
+                 extra["terminated"] | extra["truncated"]],
+                axis=-1,
+            )
+        ).to(self.device)
+        shape = self.batch_size
+        floats = floats.reshape(*shape, floats.shape[-1])
+        bools = bools.reshape(*shape, bools.shape[-1])
         out = {
-            "observation": f32(observation, OBS_DIM),
+            "observation": floats[..., 0:20],
             "sensors": {
-                "qpos": f32(self._q, 7),
-                "qvel": f32(self._qdot, 7),
-                "goal_pos": f32(self._goal, 3),
-                "ee_pos": f32(ee, 3),
+                "qpos": floats[..., 0:7],
+                "qvel": floats[..., 7:14],
+                "goal_pos": floats[..., 20:23],
+                "ee_pos": floats[..., 17:20],
             },
-            "collision": flag(state["collision"]),
-            "goal_reached": flag(goal_reached),
-            "joint_limit": flag(extra["joint_limit"]),
-            "manipulability": f32(state["manipulability"], 1),
-            "goal_distance": f32(state["distance"], 1),
-            "terminated": flag(extra["terminated"]),
-            "truncated": flag(extra["truncated"]),
-            "done": flag(extra["terminated"] | extra["truncated"]),
+            "manipulability": floats[..., 23:24],
+            "goal_distance": floats[..., 24:25],
+            "collision": bools[..., 0:1],
+            "goal_reached": bools[..., 1:2],
+            "joint_limit": bools[..., 2:3],
+            "terminated": bools[..., 3:4],
+            "truncated": bools[..., 4:5],
+            "done": bools[..., 5:6],
         }
         if "reward" in extra:
-            out["reward"] = f32(extra["reward"], 1)
+            out["reward"] = floats[..., 25:26]
         return TensorDict(out, batch_size=shape, device=self.device)
 
     # ------------------------------------------------------------ EnvBase API
