@@ -25,6 +25,7 @@ from bcf_trl.policies import BCFPolicy
 from bcf_trl.priors import ControlPrior
 
 BEAM_ANGLES = torch.linspace(-torch.pi / 2, torch.pi / 2, 15)
+INV_SOFTPLUS_099 = float(torch.log(torch.expm1(torch.tensor(0.99))))
 
 
 class SteerToFreeSpace:
@@ -55,7 +56,7 @@ def loop_action(actor_network, members: int, controller, obs, sensors, sigma_d: 
                 x = torch.relu(x)
         loc, raw_scale = x.chunk(2, -1)
         locs.append(loc)
-        scales.append(torch.nn.functional.softplus(raw_scale + 0.5413) + 1e-4)  # NormalParamExtractor's biased softplus
+        scales.append(torch.nn.functional.softplus(raw_scale + INV_SOFTPLUS_099) + 0.01)  # NormalParamExtractor's mapping
     policy_loc, policy_scale = mixture_moments(torch.stack(locs), torch.stack(scales))
     actions = []
     for _ in range(samples):

@@ -84,6 +84,28 @@ def make_replay_buffer(cfg: Mapping[str, Any], run_dir: Path) -> ReplayBuffer:
     return ReplayBuffer(storage=storage)
 
 
+def buffer_checkpoint(buffer: ReplayBuffer) -> dict[str, Any]:
+    """The buffer's filled rows and its bookkeeping, without the unwritten capacity.
+
+    ``ReplayBuffer.state_dict()`` holds the whole pre-allocated storage
+    (hundreds of MB for a 1e6 buffer); only the rows written so far matter.
+    """
+    state = buffer.state_dict()
+    filled = len(buffer.storage)
+    state.pop("_storage")
+    return {"rows": buffer.storage[:filled].clone() if filled else None, "state": state}
+
+
+def restore_buffer(buffer: ReplayBuffer, saved: Mapping[str, Any]) -> None:
+    """Refills an empty buffer from :func:`buffer_checkpoint` (same rows, same write cursor)."""
+    if saved["rows"] is None:
+        return
+    buffer.extend(saved["rows"])
+    state = buffer.state_dict()
+    state.update({k: v for k, v in saved["state"].items()})
+    buffer.load_state_dict(state)
+
+
 class Trainer:
     """Trains BCF as configured by ``cfg`` into ``run_dir``.
 
@@ -155,7 +177,7 @@ class Trainer:
                 "frames": self.frames,
                 "updates": self.updates,
                 "agent": self.agent.state_dict(),
-                "buffer": self.buffer.state_dict(),
+                "buffer": buffer_checkpoint(self.buffer),
                 "rng": rng_states(),
             },
         )
@@ -164,7 +186,7 @@ class Trainer:
     def _restore(self) -> None:
         state = load_checkpoint(self.checkpoint_path, expect_env=self.cfg["env"]["name"], expect_config=self.cfg)
         self.agent.load_state_dict(state["agent"])
-        self.buffer.load_state_dict(state["buffer"])
+        restore_buffer(self.buffer, state["buffer"])
         self.frames = int(state["frames"])
         self.updates = int(state["updates"])
         self.last_checkpoint_frames = self.frames

@@ -1,0 +1,170 @@
+"""The recipes end to end: training runs, resume after SIGKILL, evaluation, bad overrides."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+TRAIN = REPO / "recipes" / "bcf_sac.py"
+EVALUATE = REPO / "recipes" / "evaluate.py"
+RUN_FILES = ("config.yaml", "metrics.csv", "learning_curve.png", "checkpoint.pt", "eval.json")
+NAV_KEYS = {"success_rate", "spl", "steps_mean", "steps_std", "collision_rate"}
+PANDA_KEYS = {"success_rate", "manipulability_mean", "final_manipulability_mean", "collision_rate", "joint_limit_rate"}
+
+# Small networks and evaluations keep each run to seconds; the defaults are exercised by the 1500-frame runs.
+TINY = [
+    "members=2",
+    "network.actor_hidden=[32,32]",
+    "network.critic_hidden=[32,32]",
+    "mc_samples=8",
+    "optim.batch_size=32",
+    "optim.warmup_frames=100",
+    "optim.utd=0.5",
+    "collector.frames_per_batch=50",
+    "eval.episodes=2",
+    "eval.every_frames=100000",
+    "logger.every_frames=50",
+    "progress=false",
+]
+
+
+def run(script: Path, *overrides: str, timeout: float = 600, check: bool = True) -> subprocess.CompletedProcess:
+    env = {**os.environ, "HYDRA_FULL_ERROR": "0"}
+    proc = subprocess.run(
+        [sys.executable, str(script), *overrides], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=env
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{script.name} {overrides} failed:\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def last_json(stdout: str) -> dict:
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def nav_run(tmp_path_factory) -> Path:
+    """The acceptance run: default configuration, 1500 frames."""
+    run_dir = tmp_path_factory.mktemp("nav_run")
+    run(TRAIN, "env=nav", "collector.total_frames=1500", f"hydra.run.dir={run_dir}", "progress=false")
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def panda_run(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("panda_run")
+    run(TRAIN, "env=panda", "collector.total_frames=1500", f"hydra.run.dir={run_dir}", "progress=false")
+    return run_dir
+
+
+@pytest.mark.parametrize("fixture, keys", [("nav_run", NAV_KEYS), ("panda_run", PANDA_KEYS)])
+def test_training_leaves_the_run_folder(fixture, keys, request):
+    run_dir = request.getfixturevalue(fixture)
+    for name in RUN_FILES:
+        assert (run_dir / name).is_file() and (run_dir / name).stat().st_size > 0, name
+    result = json.loads((run_dir / "eval.json").read_text())
+    assert result["frames"] == 1500
+    assert set(result["modes"]) == {"policy", "bcf", "prior"}
+    for summary in result["modes"].values():
+        assert keys <= set(summary)
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert state["frames"] == 1500
+    assert state["buffer"]["rows"].batch_size[0] == 1500  # every collected transition is kept
+
+
+@pytest.mark.parametrize("fixture, env_name, keys", [("nav_run", "nav", NAV_KEYS), ("panda_run", "panda", PANDA_KEYS)])
+def test_evaluate_checkpoint_prints_all_three_modes(fixture, env_name, keys, request, tmp_path):
+    run_dir = request.getfixturevalue(fixture)
+    proc = run(EVALUATE, f"env={env_name}", f"checkpoint={run_dir / 'checkpoint.pt'}", "episodes=3", "seed=0", f"hydra.run.dir={tmp_path}")
+    result = last_json(proc.stdout)
+    assert result["env"] == env_name and set(result["modes"]) == {"prior", "policy", "bcf"}
+    for summary in result["modes"].values():
+        assert keys <= set(summary)
+    assert json.loads((tmp_path / "eval.json").read_text())["modes"] == result["modes"]
+
+
+def test_evaluate_on_an_arena_file_that_is_not_shipped(nav_run, tmp_path):
+    from bcf_trl.envs.navigation import arena as arena_module
+
+    shipped = sorted(Path(arena_module.__file__).parent.joinpath("arenas").glob("*.yaml"))[0]
+    custom = tmp_path / "my_lab.yaml"
+    shutil.copy(shipped, custom)
+    proc = run(EVALUATE, "env=nav", f"checkpoint={nav_run / 'checkpoint.pt'}", "episodes=2", f"env.arena_file={custom}", f"hydra.run.dir={tmp_path / 'eval'}")
+    assert set(last_json(proc.stdout)["modes"]) == {"prior", "policy", "bcf"}
+
+
+def params_of(checkpoint: Path) -> dict[str, torch.Tensor]:
+    state = torch.load(checkpoint, weights_only=False)
+    return {k: v for k, v in state["agent"]["loss"].items() if torch.is_tensor(v)}
+
+
+def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
+    common = [*TINY, "env=nav", "seed=3", "checkpoint_every=200"]
+    total = "collector.total_frames=600"
+    reference, interrupted = tmp_path / "reference", tmp_path / "interrupted"
+    run(TRAIN, *common, total, f"hydra.run.dir={reference}")
+
+    # Start the same run, SIGKILL it once its first checkpoint exists, then resume.
+    proc = subprocess.Popen(
+        [sys.executable, str(TRAIN), *common, total, f"hydra.run.dir={interrupted}"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    checkpoint = interrupted / "checkpoint.pt"
+    deadline = time.time() + 300
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = torch.load(checkpoint, weights_only=False)
+    assert 200 <= killed_at["frames"] < 600, "the run must be killed mid-way (after a checkpoint, before the end)"
+    assert killed_at["buffer"]["rows"].batch_size[0] == killed_at["frames"]
+
+    proc = run(TRAIN, *common, total, "resume=true", f"hydra.run.dir={interrupted}")
+    resumed = torch.load(checkpoint, weights_only=False)
+    assert resumed["frames"] == 600
+    # The resumed buffer starts with exactly the checkpointed rows.
+    assert torch.equal(resumed["buffer"]["rows"]["observation"][: killed_at["frames"]], killed_at["buffer"]["rows"]["observation"])
+    ref, res = params_of(reference / "checkpoint.pt"), params_of(checkpoint)
+    assert ref.keys() == res.keys()
+    for key in ref:
+        assert torch.equal(ref[key], res[key]), key
+
+
+@pytest.mark.parametrize(
+    "overrides, field",
+    [
+        (["algo=nope"], "algo"),
+        (["sigma_d=-1"], "sigma_d"),
+        (["members=0"], "members"),
+        (["prior=rrmc"], "prior"),
+    ],
+)
+def test_bad_training_overrides_exit_with_one_line(overrides, field, tmp_path):
+    proc = run(TRAIN, *overrides, f"hydra.run.dir={tmp_path}", check=False, timeout=120)
+    assert proc.returncode != 0
+    lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
+    assert "Traceback" not in proc.stderr
+    assert field in lines[-1], proc.stderr
+
+
+def test_bad_evaluation_inputs_exit_with_one_line(nav_run, tmp_path):
+    for overrides, field in (
+        (["env=panda", f"checkpoint={nav_run / 'checkpoint.pt'}"], "env"),
+        (["env=nav", f"checkpoint={tmp_path / 'missing.pt'}"], "checkpoint"),
+    ):
+        proc = run(EVALUATE, *overrides, "episodes=1", f"hydra.run.dir={tmp_path}", check=False, timeout=120)
+        assert proc.returncode != 0
+        assert "Traceback" not in proc.stderr
+        assert field in proc.stderr.strip().splitlines()[-1], proc.stderr
