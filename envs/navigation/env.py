@@ -115,8 +115,8 @@ class NavigationEnv(EnvBase):
         self.grid_resolution = float(_positive("grid_resolution", grid_resolution))
 
         names = list(TRAINING_ARENAS) if arena_file is None else arena_file
-        names = [names] if isinstance(names, str) else list(names)
-        if not names or not all(isinstance(n, str) for n in names):
+        names = [names] if isinstance(names, str) else names
+        if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
             raise ConfigError(f"arena_file: expected a path, a shipped arena name or a list of them, got {arena_file!r}")
         self.arenas: list[Arena] = [load_arena(n, robot_radius=self.robot_radius) for n in names]
 
