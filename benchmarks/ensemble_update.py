@@ -24,6 +24,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from common import interleaved_medians, median_seconds
 
+from bcf_trl.agent import make_optimiser
 from bcf_trl.ensemble import make_actor_network, make_ensemble_actor, make_ensemble_critic
 from bcf_trl.losses import EnsembleSACLoss
 
@@ -56,7 +57,7 @@ def stock_member(obs: int, act: int, hidden: list[int], spec) -> tuple[SACLoss, 
     critic = ValueOperator(MLP(in_features=obs + act, out_features=1, num_cells=hidden, activation_class=nn.ReLU), in_keys=["observation", "action"])
     loss = SACLoss(actor, critic, loss_function="l2", action_spec=spec)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
-    return loss, torch.optim.Adam(loss.parameters(), lr=1e-3), SoftUpdate(loss, tau=0.005)
+    return loss, make_optimiser(loss.parameters(), lr=1e-3), SoftUpdate(loss, tau=0.005)
 
 
 def update(loss, optimiser, updater, batch) -> None:
@@ -115,7 +116,7 @@ def main() -> None:
         action_spec=spec,
     )
     ensemble_loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
-    ensemble_optimiser = torch.optim.Adam(ensemble_loss.parameters(), lr=1e-3)
+    ensemble_optimiser = make_optimiser(ensemble_loss.parameters(), lr=1e-3)
     ensemble_updater = SoftUpdate(ensemble_loss, tau=0.005)
     ensemble_batch = random_batch((m, b), args.obs, args.act)
     loss_fn = torch.compile(ensemble_loss) if args.compile else ensemble_loss
@@ -141,6 +142,7 @@ def main() -> None:
         "hidden": args.hidden,
         "threads": torch.get_num_threads(),
         "compiled": args.compile,
+        "optimiser": "Adam(fused=True), both sides",
         "loop_ms": medians["loop"] * 1e3,
         "vectorised_ms": medians["vectorised"] * 1e3,
         "speedup": medians["loop"] / medians["vectorised"],
