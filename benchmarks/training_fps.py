@@ -2,8 +2,8 @@
 
 Runs the recipe's Trainer for ``--frames`` frames with the default
 configuration (UTD, batch, networks, N = 32 Monte-Carlo samples) and reports
-the frames/s logged at the last step, which covers collection and updates
-but not the final evaluation. Evaluation during the run is disabled.
+frames/s between the end of the warm-up and the last logged step: collection,
+the Monte-Carlo prior and the gradient updates, not the final evaluation. Evaluation during the run is disabled.
 
     python benchmarks/training_fps.py --frames 3000 --members 10 1
 
@@ -45,9 +45,11 @@ def frames_per_second(env: str, members: int, frames: int, warmup: int) -> float
     with tempfile.TemporaryDirectory() as run_dir:
         Trainer(OmegaConf.to_container(cfg, resolve=True), run_dir).train()
         rows = read_metrics(Path(run_dir) / "metrics.csv")
-    # Frames/s over the updating phase only: from the first row after warm-up to the end.
-    rates = [r["time/frames_per_s"] for r in rows if not math.isnan(r.get("time/frames_per_s", math.nan))]
-    return rates[-1]
+    # Frames/s over the updating phase only: from the warm-up's end to the last row.
+    timed = [r for r in rows if not math.isnan(r.get("time/elapsed_s", math.nan))]
+    start = next(r for r in timed if r["frames"] >= warmup)
+    end = timed[-1]
+    return (end["frames"] - start["frames"]) / (end["time/elapsed_s"] - start["time/elapsed_s"])
 
 
 def main() -> None:

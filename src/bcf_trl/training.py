@@ -286,7 +286,9 @@ class Trainer:
                     losses = self._update(count) if count else {}
                 if self.frames % cfg["logger"]["every_frames"] == 0:
                     row = {**self._flush_diagnostics(), **{f"loss/{k}": v for k, v in losses.items()}}
-                    row["time/frames_per_s"] = (self.frames - start_frames) / (time.perf_counter() - started)
+                    elapsed = time.perf_counter() - started
+                    row["time/elapsed_s"] = elapsed
+                    row["time/frames_per_s"] = (self.frames - start_frames) / elapsed
                     self._log(row)
                 if self.frames % cfg["eval"]["every_frames"] == 0:
                     summaries = self._evaluate_and_log()
