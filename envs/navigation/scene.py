@@ -145,6 +145,15 @@ def build_model(robot_radius: float, laser_height: float, timestep: float) -> tu
     return model, index
 
 
+def _collides(model: mujoco.MjModel, body: int, geom: int, on: bool) -> None:
+    # The broadphase filters on the body-level masks (compile-time ORs of its geoms'), so set both.
+    flag = 1 if on else 0
+    model.geom_contype[geom] = flag
+    model.geom_conaffinity[geom] = flag
+    model.body_contype[body] = flag
+    model.body_conaffinity[body] = flag
+
+
 def _place(model: mujoco.MjModel, body: int, geom: int, pos: tuple, yaw: float, half_extents: tuple, size: tuple) -> None:
     if max(half_extents[:2]) > MAX_HALF_EXTENT:
         raise ValueError(f"obstacle half extent {max(half_extents[:2])} exceeds MAX_HALF_EXTENT={MAX_HALF_EXTENT}")
@@ -154,15 +163,13 @@ def _place(model: mujoco.MjModel, body: int, geom: int, pos: tuple, yaw: float, 
     # Geom bounding volumes are compile-time products; keep them in step with the new size.
     model.geom_aabb[geom] = (0.0, 0.0, 0.0, *half_extents)
     model.geom_rbound[geom] = math.sqrt(sum(h * h for h in half_extents))
-    model.geom_contype[geom] = 1
-    model.geom_conaffinity[geom] = 1
+    _collides(model, body, geom, True)
     model.geom_group[geom] = LASER_GROUP
 
 
 def _park(model: mujoco.MjModel, body: int, geom: int) -> None:
     model.body_pos[body] = (0.0, 0.0, _PARK_Z)
-    model.geom_contype[geom] = 0
-    model.geom_conaffinity[geom] = 0
+    _collides(model, body, geom, False)
     model.geom_group[geom] = PARKED_GROUP
 
 
