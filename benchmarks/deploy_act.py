@@ -1,0 +1,101 @@
+"""Latency of ``DeployedBCF.act`` for one navigation observation (M = 10 members, N = 32 samples).
+
+The deployment object wraps a freshly built (untrained) agent: latency does
+not depend on the weights. The prior is the task's APF controller with the
+laser's Monte-Carlo noise; the observation is the first one of a seeded
+episode. Every mode (bcf, policy, prior) is timed, in alternation, with the
+default (one intra-op thread inside ``act``) and with the process's threads
+(``*_all_threads``).
+
+Prints one JSON object as its last line; the headline figures are
+``bcf_us`` / ``bcf_hz`` (the default) and ``target_hz`` (1000).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import torch
+
+from bcf_trl.agent import make_agent
+from bcf_trl.deploy import DeployedBCF
+from bcf_trl.policies import DEPLOY_MODES
+from bcf_trl.training import make_task_env
+
+TARGET_HZ = 1000.0
+
+
+def nav_config(members: int, samples: int) -> dict:
+    """The parts of the run configuration that shape the deployed agent (recipe defaults)."""
+    return {
+        "env": {"name": "nav"},
+        "algo": {"name": "bcf"},
+        "prior": {"name": "apf", "options": {}},
+        "members": members,
+        "sigma_d": 0.5,
+        "sigma_model": {"laser": 0.05},
+        "mc_samples": samples,
+        "prior_space": "atanh",
+        "network": {"actor_hidden": [256, 256], "critic_hidden": [256, 256], "prior_fn_scale": None},
+        "optim": {"lr": 1e-3, "gamma": 0.99, "polyak": 0.995, "alpha_init": 1.0, "loss_function": "l2"},
+    }
+
+
+def timed_medians(calls: dict[str, callable], repeats: int, warmup: int) -> dict[str, float]:
+    """Median seconds per call of each candidate, timed in alternation (noise spreads evenly)."""
+    for fn in calls.values():
+        for _ in range(warmup):
+            fn()
+    samples: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            start = time.perf_counter()
+            fn()
+            samples[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in samples.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--members", type=int, default=10)
+    parser.add_argument("--samples", type=int, default=32)
+    parser.add_argument("--repeats", type=int, default=500)
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    cfg = nav_config(args.members, args.samples)
+    env = make_task_env(cfg, 1)
+    agent = make_agent(cfg, env)
+    env.set_seed(0)
+    first = env.reset()[0]
+    sensors = {"observation": first["observation"].numpy()}
+    sensors.update({name: first["sensors", name].numpy() for name in ("laser", "goal_polar")})
+    # The default (one intra-op thread inside act) against the process's thread count.
+    default = DeployedBCF.from_agent(agent, env)
+    threaded = DeployedBCF.from_agent(agent, env, single_thread=False)
+
+    calls = {}
+    for mode in DEPLOY_MODES:
+        calls[mode] = lambda mode=mode: default.act(sensors, mode)
+        calls[f"{mode}_all_threads"] = lambda mode=mode: threaded.act(sensors, mode)
+    medians = timed_medians(calls, repeats=args.repeats, warmup=50)
+    result = {
+        "env": "nav",
+        "members": args.members,
+        "mc_samples": args.samples,
+        "hidden": [256, 256],
+        "threads": torch.get_num_threads(),
+        "repeats": args.repeats,
+        "target_hz": TARGET_HZ,
+    }
+    for name, seconds in medians.items():
+        result[f"{name}_us"] = round(seconds * 1e6, 1)
+        result[f"{name}_hz"] = round(1.0 / seconds, 1)
+    result["meets_target"] = result["bcf_hz"] >= TARGET_HZ
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

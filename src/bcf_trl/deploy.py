@@ -1,0 +1,289 @@
+"""A trained BCF agent as a plain function for a robot's control loop: numpy in, numpy out.
+
+>>> robot = load("runs/nav/bcf/.../checkpoint.pt")
+>>> action, info = robot.act({"observation": obs, "laser": ranges, "goal_polar": goal})
+
+What the caller passes. ``sensors`` maps names to arrays: ``"observation"``,
+the policy input exactly as the task env builds it (19 values for ``nav``, 20
+for ``panda``), plus every raw sensor the control prior reads, by the name of
+its ``("sensors", name)`` entry in the env (``laser`` and ``goal_polar`` for
+the navigation priors, ``qpos`` and ``goal_pos`` for the Panda priors). The
+observation is not rebuilt from the sensors: the robot's driver already
+produces it for the policy, and rebuilding it here would duplicate the task's
+normalisation. Other sensors of the task (e.g. ``qvel``) are accepted and
+ignored; any other name, a missing name or a wrong shape is a ``ConfigError``.
+
+Loading builds the task env once, unbatched and never stepped, for its specs
+and for the constants the controller takes from it (laser geometry, joint
+velocity limits, control period).
+
+What ``act`` returns. ``tanh`` of the chosen pre-squash mean (no sampling):
+``bcf`` the product of the policy's and the prior's Gaussians, ``policy`` the
+ensemble's moment-matched Gaussian, ``prior`` the controller's own action on
+the noiseless sensors. Whatever the mode, ``info`` carries every Gaussian for
+logging, so the cost of a call does not depend on the mode beyond one extra
+controller call in ``prior`` mode. A non-finite ensemble output falls back to
+the prior (``fallback`` is then True); a non-finite controller output becomes
+the zero command. The action is always finite and within [-1, 1].
+
+Monte-Carlo noise. With ``seed`` an integer (the default), the prior's sensor
+noise is drawn from a generator re-seeded at every call, so ``act`` is a pure
+function of its input: the same sensors give the same action, on the bench
+and on the robot. ``seed=None`` draws fresh noise at every call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from bcf_trl.agent import Agent, make_agent
+from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.config import validate_task
+from bcf_trl.exceptions import CheckpointError, ConfigError
+from bcf_trl.fusion import fuse_gaussians, mixture_moments, prior_to_presquash
+from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
+from bcf_trl.priors.base import ControlPrior, split_controller_output
+from bcf_trl.training import make_task_env
+
+OBSERVATION = "observation"
+
+
+def _sensor_shapes(env: Any) -> dict[str, tuple[int, ...]]:
+    """Shapes of the ``observation`` and of every ``("sensors", name)`` entry of an unbatched env."""
+    spec = env.observation_spec
+    shapes = {OBSERVATION: tuple(spec[OBSERVATION].shape)}
+    if "sensors" in spec.keys():
+        for name, leaf in spec["sensors"].items():
+            shapes[name] = tuple(leaf.shape)
+    return shapes
+
+
+class DeployedBCF:
+    """A BCF policy wrapped for a control loop: one observation in, one action out.
+
+    Args:
+        policy: a :class:`~bcf_trl.policies.BCFPolicy` (its trained weights).
+        sensor_shapes: the accepted names and their shapes, ``observation`` included.
+        seed: seed of the Monte-Carlo sensor noise, re-applied at every call
+            (``act`` is then a pure function); ``None`` for fresh noise each call.
+        single_thread: run ``act`` with one intra-op thread (the previous count
+            is restored after the call). For one observation the kernels are too
+            small to gain from threads, and on a loaded machine a parallel
+            region waits for a descheduled thread: ``benchmarks/deploy_act.py``
+            measured one thread 10x faster on a busy 2-core host.
+
+    Build one with :func:`load` (from a checkpoint) or :meth:`from_agent`.
+    """
+
+    def __init__(
+        self,
+        policy: BCFPolicy,
+        sensor_shapes: Mapping[str, tuple[int, ...]],
+        seed: int | None = 0,
+        single_thread: bool = True,
+    ) -> None:
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ConfigError(f"seed: must be an integer >= 0 or None, got {seed!r}")
+        if OBSERVATION not in sensor_shapes:
+            raise ConfigError("sensor_shapes: must include 'observation'")
+        prior: ControlPrior = policy.prior
+        self._prior = prior
+        self._actor_network: nn.Module = policy.ensemble_actor.actor_network
+        self._members = policy.ensemble_actor.expand.members
+        self._prior_space = policy.prior_space
+        self._shapes = {name: tuple(shape) for name, shape in sensor_shapes.items()}
+        # The controller's keys are ("sensors", name); it reads exactly these.
+        self.required = [OBSERVATION] + [key[-1] if isinstance(key, tuple) else key for key in prior.in_keys]
+        missing = [name for name in self.required if name not in self._shapes]
+        if missing:
+            raise ConfigError(f"sensor_shapes: the prior reads {missing}, which the task does not provide")
+        self.action_dim = int(prior.controller.action_dim)
+        self.seed = seed
+        self.single_thread = bool(single_thread)
+        self._generator = torch.Generator()
+        if seed is None:
+            self._generator.seed()
+        self._prior.generator = self._generator
+        self._actor_network.eval()
+
+    # ------------------------------------------------------------ builders
+    @classmethod
+    def from_agent(cls, agent: Agent, env: Any, seed: int | None = 0, single_thread: bool = True) -> DeployedBCF:
+        """Wraps an agent built by :func:`~bcf_trl.agent.make_agent` (trained or not).
+
+        Args:
+            agent: the agent; its policy and networks are shared, not copied.
+            env: an env of the task, for the sensor shapes (batched or not).
+            seed: see :class:`DeployedBCF`.
+            single_thread: see :class:`DeployedBCF`.
+
+        Returns:
+            The deployment object.
+        """
+        shapes = _sensor_shapes(env)
+        batch = len(env.batch_size)
+        shapes = {name: shape[batch:] for name, shape in shapes.items()}
+        return cls(agent.policy, shapes, seed=seed, single_thread=single_thread)
+
+    # ----------------------------------------------------------------- API
+    @property
+    def sensor_names(self) -> list[str]:
+        """Every name ``act`` accepts (``observation`` and the task's sensors)."""
+        return list(self._shapes)
+
+    def _tensors(self, sensors: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        if not isinstance(sensors, Mapping):
+            raise ConfigError(f"sensors: expected a mapping of name to array, got {type(sensors).__name__}")
+        unknown = [name for name in sensors if name not in self._shapes]
+        if unknown:
+            raise ConfigError(f"sensors: unknown names {unknown}; this task's sensors are {self.sensor_names}")
+        missing = [name for name in self.required if name not in sensors]
+        if missing:
+            raise ConfigError(f"sensors: missing {missing}; act() needs {self.required}")
+        tensors = {}
+        for name in self.required:
+            try:
+                array = np.asarray(sensors[name], dtype=np.float32)
+            except (TypeError, ValueError) as err:
+                raise ConfigError(f"sensors[{name!r}]: not a numeric array ({err})") from err
+            if array.shape != self._shapes[name]:
+                raise ConfigError(f"sensors[{name!r}]: expected shape {self._shapes[name]}, got {array.shape}")
+            tensors[name] = torch.from_numpy(array)
+        return tensors
+
+    def act(self, sensors: Mapping[str, Any], mode: str = "bcf") -> tuple[np.ndarray, dict[str, Any]]:
+        """The deterministic action for one observation.
+
+        Args:
+            sensors: ``observation`` and the prior's raw sensors by name (see the module docstring).
+            mode: ``bcf`` (default), ``policy`` or ``prior``.
+
+        Returns:
+            ``(action, info)``: the action, float32 ``[act]``, finite, in [-1, 1];
+            ``info`` with ``policy_loc``, ``policy_scale`` (the ensemble,
+            pre-squash), ``prior_loc``, ``prior_scale`` (the prior's action
+            statistics), ``loc``, ``scale`` (the fused Gaussian, pre-squash),
+            ``prior_share`` (the prior's share of the fused precision), each
+            float32 ``[act]``; ``fallback`` (bool) and ``prior_info`` (the
+            controller's diagnostics, e.g. an IK ``no_solution`` flag).
+
+        Raises:
+            ConfigError: an unknown mode, or a missing, unknown or misshapen sensor.
+        """
+        if mode not in DEPLOY_MODES:
+            raise ConfigError(f"mode: expected one of {DEPLOY_MODES}, got {mode!r}")
+        tensors = self._tensors(sensors)
+        threads = torch.get_num_threads() if self.single_thread else 1
+        if threads != 1:
+            torch.set_num_threads(1)
+        try:
+            with torch.no_grad():
+                return self._act(tensors, mode)
+        finally:
+            if threads != 1:
+                torch.set_num_threads(threads)
+
+    # ----------------------------------------------------------- internals
+    def _act(self, tensors: dict[str, torch.Tensor], mode: str) -> tuple[np.ndarray, dict[str, Any]]:
+        obs = tensors[OBSERVATION]
+        # Ensemble: the same network the loss trains, all members in one pass.
+        member_loc, member_scale = self._actor_network(obs.expand(self._members, *obs.shape))
+        # One reduction checks every member: the sum is non-finite if any loc is
+        # non-finite or any scale is non-finite or <= 0 (log gives nan / -inf).
+        finite = math.isfinite(float(member_loc.sum() + member_scale.log().sum()))
+        if finite:
+            policy_loc, policy_scale = mixture_moments(member_loc, member_scale, dim=0)
+        # Prior: the Monte-Carlo ControlPrior itself, so its noise model is the trained one.
+        sensor_td = TensorDict({"sensors": {name: tensors[name] for name in self.required[1:]}}, batch_size=[])
+        if self.seed is not None:
+            self._generator.manual_seed(self.seed)
+        self._prior(sensor_td)
+        prior_loc, prior_scale = sensor_td.get("prior_loc"), sensor_td.get("prior_scale")
+        prior_u = prior_to_presquash(prior_loc, self._prior_space)
+        if finite:
+            loc, scale = fuse_gaussians(torch.stack([policy_loc, prior_u]), torch.stack([policy_scale, prior_scale]))
+            share = (scale / prior_scale).pow(2)
+        else:
+            # A broken ensemble leaves the prior alone in charge (and is reported).
+            policy_loc = policy_scale = torch.full_like(prior_loc, float("nan"))
+            loc, scale, share = prior_u, prior_scale, torch.ones_like(prior_loc)
+        if mode == "prior":
+            action, _ = split_controller_output(self._prior.controller(sensor_td.select(*self._prior.in_keys)))
+            fallback = False
+        else:
+            chosen = loc if mode == "bcf" else (policy_loc if finite else prior_u)
+            action = torch.tanh(chosen)
+            fallback = not finite
+        if not bool(torch.isfinite(action).all()):
+            # Only the controller itself can produce this; the zero command is the safe stop.
+            action = torch.zeros_like(action)
+            fallback = True
+        prior_info = {}
+        if "prior_info" in sensor_td.keys():
+            prior_info = {name: value.numpy() for name, value in sensor_td.get("prior_info").items()}
+        info = {
+            "policy_loc": policy_loc.numpy(),
+            "policy_scale": policy_scale.numpy(),
+            "prior_loc": prior_loc.numpy(),
+            "prior_scale": prior_scale.numpy(),
+            "loc": loc.numpy(),
+            "scale": scale.numpy(),
+            "prior_share": share.numpy(),
+            "fallback": fallback,
+            "prior_info": prior_info,
+        }
+        return action.clamp(-1.0, 1.0).numpy(), info
+
+
+def load(
+    checkpoint: str | Path,
+    env_options: Mapping[str, Any] | None = None,
+    seed: int | None = 0,
+    single_thread: bool = True,
+) -> DeployedBCF:
+    """Loads a training checkpoint for deployment.
+
+    Args:
+        checkpoint: a ``checkpoint.pt`` written by training.
+        env_options: overrides of the checkpoint's ``env`` options (e.g. the
+            deployment's ``velocity_cap`` or ``laser_range``); ``name`` cannot change.
+        seed: see :class:`DeployedBCF`.
+        single_thread: see :class:`DeployedBCF`.
+
+    Returns:
+        The deployment object.
+
+    Raises:
+        CheckpointError: the file is missing, unreadable or not a bcf_trl checkpoint.
+        ConfigError: a bad ``env_options`` field.
+    """
+    state = load_checkpoint(checkpoint)
+    cfg = dict(state["config"])
+    env_cfg = dict(cfg.get("env") or {})
+    if env_options:
+        if not isinstance(env_options, Mapping):
+            raise ConfigError(f"env_options: expected a mapping, got {type(env_options).__name__}")
+        if "name" in env_options and env_options["name"] != env_cfg.get("name"):
+            raise ConfigError(f"env_options.name: the checkpoint is for env={env_cfg.get('name')}, not {env_options['name']!r}")
+        env_cfg.update(env_options)
+    cfg["env"] = env_cfg
+    validate_task(cfg)
+    # Unbatched: make_task_env always batches, and deployment acts on one world.
+    env = make_task_env(cfg, 1)
+    agent = make_agent(cfg, env)
+    try:
+        agent.loss.load_state_dict(state["agent"]["loss"])
+    except (KeyError, RuntimeError) as err:
+        raise CheckpointError(f"agent: the checkpoint's weights do not fit its configuration ({err})") from err
+    return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread)
+
+
+__all__ = ["DeployedBCF", "load"]
