@@ -154,8 +154,9 @@ def test_control_prior_tiles_both_controllers(env) -> None:
     env4 = make_env("panda", batch_size=[4])
     env4.set_seed(3)
     td = env4.reset()
-    for name in ("rrmc", "mmc"):
+    for name, cls in (("rrmc", RRMCController), ("mmc", ManipulabilityController)):
         controller = make_controller(name, env4)
+        assert isinstance(controller, cls)
         prior = ControlPrior(controller, sigma_d=0.5, sigma_model=0.01, num_samples=8)
         out = prior(td.clone())
         assert out["prior_loc"].shape == (4, 7)

@@ -128,7 +128,7 @@ def manipulability_gradient(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 class _ReachController:
-    """Shared plumbing: sensor reading, the model copy, action scaling."""
+    """Shared plumbing: options, sensor reading, the servo step, action scaling."""
 
     in_keys: list[NestedKey] = [QPOS_KEY, GOAL_KEY]
     action_dim: int = kin.NUM_JOINTS
