@@ -1,0 +1,240 @@
+"""Deployment: a trained checkpoint acts like the BCF policy, from numpy sensors alone."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from bcf_trl.agent import make_agent
+from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.deploy import DeployedBCF, load
+from bcf_trl.exceptions import CheckpointError, ConfigError
+from bcf_trl.priors import make_controller
+from bcf_trl.training import Trainer, make_task_env
+
+NAV_SENSORS = ("laser", "goal_polar")
+
+
+def tiny_config(env: dict, prior: dict, sigma_model) -> dict:
+    """A complete run configuration, small enough to train in seconds."""
+    return {
+        "env": env,
+        "algo": {"name": "bcf"},
+        "prior": prior,
+        "seed": 0,
+        "resume": False,
+        "progress": False,
+        "members": 3,
+        "sigma_d": 0.5,
+        "sigma_model": sigma_model,
+        "mc_samples": 8,
+        "prior_space": "atanh",
+        "network": {"actor_hidden": [32, 32], "critic_hidden": [32, 32], "prior_fn_scale": None},
+        "optim": {
+            "batch_size": 16,
+            "utd": 0.5,
+            "lr": 1e-3,
+            "gamma": 0.99,
+            "polyak": 0.995,
+            "alpha_init": 1.0,
+            "warmup_frames": 50,
+            "loss_function": "l2",
+        },
+        "buffer": {"size": 1000, "memmap": False},
+        "collector": {"total_frames": 150, "frames_per_batch": 50, "env_batch": 1, "workers": 1},
+        "eval": {"every_frames": 1000, "episodes": 1, "seed": 1, "modes": ["bcf"]},
+        "checkpoint_every": 1000,
+        "logger": {"backend": "none", "every_frames": 50, "experiment": None},
+    }
+
+
+NAV_CONFIG = tiny_config({"name": "nav", "max_episode_steps": 20}, {"name": "apf", "options": {}}, {"laser": 0.05})
+
+
+@pytest.fixture(scope="module")
+def nav_checkpoint(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("deploy_nav")
+    Trainer(copy.deepcopy(NAV_CONFIG), run_dir).train()
+    return run_dir / "checkpoint.pt"
+
+
+@pytest.fixture(scope="module")
+def reference(nav_checkpoint):
+    """The checkpoint's BCF policy and env, rebuilt through the training code path."""
+    state = load_checkpoint(nav_checkpoint)
+    env = make_task_env(state["config"], 1)
+    agent = make_agent(state["config"], env)
+    agent.load_state_dict(state["agent"])
+    return agent.policy, env
+
+
+def nav_frames(env, steps: int = 6, seed: int = 3) -> list[TensorDict]:
+    """Unbatched tensordicts the env produced along a short random-action episode."""
+    env.set_seed(seed)
+    td = env.reset()
+    frames = [td[0].clone()]
+    generator = torch.Generator().manual_seed(seed)
+    for _ in range(steps - 1):
+        td["action"] = torch.rand(1, 2, generator=generator) * 2 - 1
+        td = env.step(td)["next"].exclude("reward")
+        frames.append(td[0].clone())
+    return frames
+
+
+def as_numpy(frame: TensorDict, names=NAV_SENSORS) -> dict[str, np.ndarray]:
+    sensors = {"observation": frame["observation"].numpy()}
+    sensors.update({name: frame["sensors", name].numpy() for name in names})
+    return sensors
+
+
+def policy_output(policy, frame: TensorDict, mode: str, seed: int = 0) -> TensorDict:
+    """The BCF policy's deterministic output, with the prior noise drawn from ``seed``."""
+    policy.prior.generator = torch.Generator().manual_seed(seed)
+    previous = policy.mode
+    policy.mode = mode
+    try:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return policy(frame.select("observation", "sensors").clone())
+    finally:
+        policy.mode = previous
+        policy.prior.generator = None
+
+
+@pytest.mark.parametrize("mode", ["bcf", "policy", "prior"])
+def test_act_equals_the_bcf_policy(nav_checkpoint, reference, mode):
+    policy, env = reference
+    deployed = load(nav_checkpoint)
+    for frame in nav_frames(env):
+        action, info = deployed.act(as_numpy(frame), mode)
+        expected = policy_output(policy, frame, mode)
+        assert action.dtype == np.float32 and action.shape == (2,)
+        np.testing.assert_allclose(action, expected["action"].numpy(), atol=1e-6)
+        assert info["fallback"] is False
+        if mode != "prior":
+            for key in ("policy_loc", "policy_scale", "prior_loc", "prior_scale"):
+                np.testing.assert_allclose(info[key], expected[key].numpy(), rtol=1e-5, atol=1e-6, err_msg=key)
+        if mode == "bcf":
+            for key in ("loc", "scale", "prior_share"):
+                np.testing.assert_allclose(info[key], expected[key].numpy(), rtol=1e-5, atol=1e-6, err_msg=key)
+
+
+def test_info_holds_the_product_of_the_two_gaussians(nav_checkpoint, reference):
+    deployed = load(nav_checkpoint)
+    for frame in nav_frames(reference[1], steps=3):
+        _, info = deployed.act(as_numpy(frame))
+        mu_p, s_p = info["policy_loc"].astype(np.float64), info["policy_scale"].astype(np.float64)
+        prior = np.clip(info["prior_loc"].astype(np.float64), -(1 - 1e-3), 1 - 1e-3)
+        mu_q, s_q = np.arctanh(prior), info["prior_scale"].astype(np.float64)
+        var = 1.0 / (1.0 / s_p**2 + 1.0 / s_q**2)
+        np.testing.assert_allclose(info["scale"], np.sqrt(var), rtol=1e-5)
+        np.testing.assert_allclose(info["loc"], var * (mu_p / s_p**2 + mu_q / s_q**2), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(info["prior_share"], var / s_q**2, rtol=1e-5)
+
+
+def test_prior_mode_is_the_controller_on_clean_sensors(nav_checkpoint, reference):
+    _, env = reference
+    controller = make_controller("apf", env)
+    deployed = load(nav_checkpoint)
+    for frame in nav_frames(env):
+        action, _ = deployed.act(as_numpy(frame), "prior")
+        expected = controller(frame.select(*controller.in_keys))
+        np.testing.assert_allclose(action, expected.numpy(), atol=1e-7)
+
+
+def test_act_is_a_pure_function_of_its_input(nav_checkpoint, reference):
+    frame = nav_frames(reference[1], steps=1)[0]
+    deployed = load(nav_checkpoint)
+    first = deployed.act(as_numpy(frame))
+    deployed.act(as_numpy(nav_frames(reference[1], steps=2, seed=9)[1]))
+    again = deployed.act(as_numpy(frame))
+    np.testing.assert_array_equal(first[0], again[0])
+    np.testing.assert_array_equal(first[1]["prior_scale"], again[1]["prior_scale"])
+    # Fresh noise: near a wall (where laser noise moves the APF) the Monte-Carlo mean changes per call.
+    near_wall = {**as_numpy(frame), "laser": np.full(60, 0.6, dtype=np.float32)}
+    fresh = load(nav_checkpoint, seed=None)
+    means = {tuple(fresh.act(near_wall)[1]["prior_loc"]) for _ in range(4)}
+    assert len(means) > 1
+    assert len({tuple(deployed.act(near_wall)[1]["prior_loc"]) for _ in range(4)}) == 1
+
+
+def test_broken_ensemble_falls_back_to_the_prior(nav_checkpoint, reference):
+    frame = nav_frames(reference[1], steps=1)[0]
+    deployed = load(nav_checkpoint)
+    sensors = as_numpy(frame)
+    sensors["observation"] = np.full(19, np.nan, dtype=np.float32)
+    for mode in ("bcf", "policy"):
+        action, info = deployed.act(sensors, mode)
+        assert info["fallback"] is True
+        prior = np.clip(info["prior_loc"], -(1 - 1e-3), 1 - 1e-3)
+        np.testing.assert_allclose(action, prior, atol=1e-5)
+
+
+def test_actions_stay_finite_and_bounded_on_extreme_input(nav_checkpoint):
+    deployed = load(nav_checkpoint)
+    rng = np.random.default_rng(0)
+    for scale in (1.0, 1e3, 1e30):
+        sensors = {
+            "observation": (rng.standard_normal(19) * scale).astype(np.float32),
+            "laser": rng.uniform(0.0, 1.5, 60).astype(np.float32),
+            "goal_polar": np.array([rng.uniform(0, 10), rng.uniform(-math.pi, math.pi)], dtype=np.float32),
+        }
+        for mode in ("bcf", "policy", "prior"):
+            action, _ = deployed.act(sensors, mode)
+            assert np.isfinite(action).all() and np.abs(action).max() <= 1.0
+
+
+def test_bad_input_is_named(nav_checkpoint, reference):
+    deployed = load(nav_checkpoint)
+    good = as_numpy(nav_frames(reference[1], steps=1)[0])
+    with pytest.raises(ConfigError, match="mode"):
+        deployed.act(good, "fused")
+    with pytest.raises(ConfigError, match="laser"):
+        deployed.act({k: v for k, v in good.items() if k != "laser"})
+    with pytest.raises(ConfigError, match=r"goal_polar.*\(2,\)"):
+        deployed.act({**good, "goal_polar": np.zeros(3)})
+    with pytest.raises(ConfigError, match="lidar"):
+        deployed.act({**good, "lidar": np.zeros(60)})
+    with pytest.raises(ConfigError, match="observation"):
+        deployed.act({**good, "observation": np.zeros(20)})
+    with pytest.raises(ConfigError, match="env_options.name"):
+        load(nav_checkpoint, env_options={"name": "panda"})
+    with pytest.raises(ConfigError, match="seed"):
+        load(nav_checkpoint, seed=-1)
+    with pytest.raises(CheckpointError, match="no such file"):
+        load(nav_checkpoint.parent / "missing.pt")
+
+
+def test_env_options_reach_the_controller(nav_checkpoint, reference):
+    """A deployment laser with another beam count changes the accepted laser shape."""
+    deployed = load(nav_checkpoint, env_options={"laser_beams": 30})
+    frame = as_numpy(nav_frames(reference[1], steps=1)[0])
+    with pytest.raises(ConfigError, match=r"laser.*\(30,\)"):
+        deployed.act(frame)
+    action, _ = deployed.act({**frame, "laser": frame["laser"][::2]})
+    assert np.isfinite(action).all()
+
+
+def test_panda_from_agent_matches_the_policy():
+    """The Panda task: 20-D observation, joint sensors, and the IK prior's diagnostics."""
+    cfg = tiny_config({"name": "panda", "max_episode_steps": 5}, {"name": "rrmc", "options": {}}, 0.01)
+    cfg["mc_samples"] = 4
+    torch.manual_seed(0)
+    env = make_task_env(cfg, 1)
+    agent = make_agent(cfg, env)
+    deployed = DeployedBCF.from_agent(agent, env)
+    env.set_seed(0)
+    frame = env.reset()[0]
+    sensors = as_numpy(frame, names=("qpos", "qvel", "goal_pos", "ee_pos"))
+    assert set(deployed.required) == {"observation", "qpos", "goal_pos"}
+    for mode in ("bcf", "policy", "prior"):
+        action, info = deployed.act(sensors, mode)
+        expected = policy_output(agent.policy, frame, mode)
+        assert action.shape == (7,)
+        np.testing.assert_allclose(action, expected["action"].numpy(), atol=1e-6)
+        assert info["prior_info"]["no_solution"].dtype == np.bool_
