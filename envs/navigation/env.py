@@ -229,7 +229,7 @@ class NavigationEnv(EnvBase):
         self._laser[i] = self.worlds[i].scan()
 
     def _outputs(self, reward: bool) -> TensorDictBase:
-        n, b = self._n, self.batch_size
+        b = self.batch_size
         laser = self._laser
         if self.laser_noise > 0:
             laser = np.clip(laser + self._rng.normal(0.0, self.laser_noise, laser.shape), 0.0, self.laser_range)
@@ -244,32 +244,43 @@ class NavigationEnv(EnvBase):
         )
         reached = distance < self.goal_radius
         truncated = self._steps >= self.max_episode_steps
-        terminated = self._collision.copy()
-
-        def t(array: np.ndarray, *shape: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-            # A copy: state arrays are updated in place and a rollout keeps every step's tensors.
-            return torch.from_numpy(np.array(array, copy=True).reshape(*b, *shape)).to(dtype)
-
+        # One fresh buffer per dtype, sliced into entries: a rollout keeps every
+        # step's tensors, so nothing may alias the state arrays updated in place.
+        floats = torch.from_numpy(
+            np.concatenate(
+                [observation, laser, distance[:, None], angle[:, None], self._pose, self._start, self._goal,
+                 self._path[:, None], reached[:, None]],
+                axis=1,
+                dtype=np.float32,
+            )
+        ).reshape(*b, -1)
+        flags = torch.from_numpy(
+            np.stack([self._collision, reached, self._collision, truncated, self._collision | truncated], axis=1)
+        ).reshape(*b, 5)
+        counters = torch.from_numpy(np.stack([self._layout, self._steps], axis=1)).reshape(*b, 2)
+        nobs, nbeam = observation.shape[1], self.laser_beams
+        o = nobs + nbeam
+        sensors = TensorDict._new_unsafe(
+            {"laser": floats[..., nobs:o], "goal_polar": floats[..., o : o + 2]}, batch_size=b
+        )
         source = {
-            "observation": t(observation, self.laser_bins + 4),
-            "sensors": TensorDict(
-                {"laser": t(laser, self.laser_beams), "goal_polar": t(np.stack([distance, angle], 1), 2)}, batch_size=b
-            ),
-            "pose": t(self._pose, 3),
-            "start_pos": t(self._start, 2),
-            "goal_pos": t(self._goal, 2),
-            "layout_id": t(self._layout, 1, dtype=torch.int64),
-            "path_length": t(self._path, 1),
-            "step_count": t(self._steps, 1, dtype=torch.int64),
-            "collision": t(self._collision, 1, dtype=torch.bool),
-            "goal_reached": t(reached, 1, dtype=torch.bool),
-            "terminated": t(terminated, 1, dtype=torch.bool),
-            "truncated": t(truncated, 1, dtype=torch.bool),
-            "done": t(terminated | truncated, 1, dtype=torch.bool),
+            "observation": floats[..., :nobs],
+            "sensors": sensors,
+            "pose": floats[..., o + 2 : o + 5],
+            "start_pos": floats[..., o + 5 : o + 7],
+            "goal_pos": floats[..., o + 7 : o + 9],
+            "path_length": floats[..., o + 9 : o + 10],
+            "layout_id": counters[..., 0:1],
+            "step_count": counters[..., 1:2],
+            "collision": flags[..., 0:1],
+            "goal_reached": flags[..., 1:2],
+            "terminated": flags[..., 2:3],
+            "truncated": flags[..., 3:4],
+            "done": flags[..., 4:5],
         }
         if reward:
-            source["reward"] = t(reached.astype(np.float32), 1)
-        out = TensorDict(source, batch_size=b)
+            source["reward"] = floats[..., o + 10 : o + 11]
+        out = TensorDict._new_unsafe(source, batch_size=b)
         return out if self.device == torch.device("cpu") else out.to(self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
