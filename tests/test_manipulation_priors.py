@@ -166,6 +166,17 @@ def test_control_prior_tiles_both_controllers(env) -> None:
         assert action.shape == (4, 7) and action.dtype == torch.float32
 
 
+@pytest.mark.parametrize("name", ["rrmc", "mmc"])
+def test_actions_are_finite_and_bounded_anywhere(env, name: str) -> None:
+    # Whole joint range (limits included), goals near, far and unreachable.
+    rng = np.random.default_rng(4)
+    q = rng.uniform(Q_MIN, Q_MAX, size=(64, 7))
+    q[:8] = np.where(rng.random((8, 7)) < 0.5, Q_MIN, Q_MAX)
+    goal = rng.uniform(-2.0, 2.0, size=(64, 3))
+    action, _ = split_controller_output(make_controller(name, env)(_sensors(q, goal)))
+    assert action.shape == (64, 7) and torch.isfinite(action).all() and (action.abs() <= 1).all()
+
+
 @pytest.mark.parametrize(
     ("name", "options", "field"),
     [

@@ -122,7 +122,8 @@ def manipulability_gradient(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarra
     hessian = np.concatenate([d_lin, d_ang], axis=1)  # [B, 6, i, j] = d J[:, j] / d q_i
     jjt = jacobian @ np.swapaxes(jacobian, -1, -2)
     m = np.sqrt(np.clip(np.linalg.det(jjt), 0.0, None))
-    weighted = np.linalg.solve(jjt, jacobian)  # (J J^T)^-1 J, [B, 6, n]
+    # A tiny ridge keeps exact singularities (m = 0, where the gradient is 0 anyway) solvable.
+    weighted = np.linalg.solve(jjt + 1e-12 * np.eye(6), jacobian)  # (J J^T)^-1 J, [B, 6, n]
     grad = m[:, None] * np.einsum("bcj,bcij->bi", weighted, hessian)
     return m, grad
 
