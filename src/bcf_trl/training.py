@@ -134,6 +134,7 @@ class Trainer:
         self.total_frames = int(collector_cfg["total_frames"])
         self.frames_per_batch = int(collector_cfg["frames_per_batch"])
         self._stop_requested = False
+        self._resume_rng: dict[str, Any] | None = None
         self._diagnostics: dict[str, float] = {}
         if cfg.get("resume", False):
             self._restore()
@@ -163,6 +164,9 @@ class Trainer:
 
     def _start_segment(self) -> None:
         """Seeds and resets the collector's envs: the start of a reproducible segment."""
+        if self._resume_rng is not None:
+            set_rng_states(self._resume_rng)
+            self._resume_rng = None
         segment = self.frames // self.cfg["checkpoint_every"]
         self.collector.set_seed(self.seed + 1 + segment)
         self.collector.reset()
@@ -190,7 +194,8 @@ class Trainer:
         self.frames = int(state["frames"])
         self.updates = int(state["updates"])
         self.last_checkpoint_frames = self.frames
-        set_rng_states(state["rng"])
+        # Applied when training starts: building the collector draws random numbers.
+        self._resume_rng = state["rng"]
 
     # --------------------------------------------------------------- training
     def _update(self, count: int) -> dict[str, float]:
