@@ -1,0 +1,231 @@
+"""Deployment figures in the style of the paper's evaluation (matplotlib, Agg backend).
+
+- ``nav``: per episode, the top-down arena with the BCF trajectory coloured by
+  the policy's uncertainty (the ensemble's std, averaged over the two action
+  dims), the prior's and the policy's own trajectories from the same start
+  for comparison, and the three pre-squash Gaussians (policy, prior, fused)
+  of linear and angular velocity at the trajectory's most (A) and least (B)
+  uncertain points, both marked on the map.
+- ``panda``: per goal, the manipulability over time of each deploy mode, and
+  the policy's std and the prior's share of the fused precision over time
+  under BCF.
+
+The rollouts are those of :func:`bcf_trl.evaluation.evaluate_modes` with
+``keep_rollouts=True``: ``{mode: rollout}`` of shape ``[episodes, T]``. Each
+episode is drawn up to its first ``done`` (a collision ends it early).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDictBase  # noqa: E402
+
+from bcf_trl.exceptions import ConfigError  # noqa: E402
+from bcf_trl.fusion import fuse_gaussians, prior_to_presquash  # noqa: E402
+from bcf_trl.plotting import MODE_COLOURS  # noqa: E402
+
+MAX_EPISODES = 3
+# The paper's colours: policy green, prior blue, fused (BCF) red.
+GAUSSIAN_COLOURS = {"policy": "tab:green", "prior": "tab:blue", "fused": "tab:red"}
+POINT_COLOURS = {"A": "tab:orange", "B": "tab:purple"}
+NAV_ACTIONS = ("linear velocity", "angular velocity")
+
+
+def episode_end(rollout: TensorDictBase, episode: int) -> int:
+    """Index of the last step of the first episode of world ``episode`` (its first ``done``)."""
+    done = rollout.get(("next", "done"))[episode].reshape(-1)
+    hits = torch.nonzero(done).reshape(-1)
+    return int(hits[0]) if len(hits) else len(done) - 1
+
+
+def policy_std(rollout: TensorDictBase, episode: int, end: int) -> np.ndarray:
+    """[end + 1] the ensemble's std per step, averaged over action dims."""
+    return rollout.get("policy_scale")[episode, : end + 1].mean(-1).numpy()
+
+
+def step_gaussians(rollout: TensorDictBase, episode: int, step: int, prior_space: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The policy's, the prior's and the fused pre-squash Gaussians at one step, each ``(loc, scale)`` of ``[act]``."""
+    td = rollout[episode, step]
+    policy = (td.get("policy_loc"), td.get("policy_scale"))
+    prior = (prior_to_presquash(td.get("prior_loc"), prior_space), td.get("prior_scale"))
+    fused = fuse_gaussians(torch.stack([policy[0], prior[0]]), torch.stack([policy[1], prior[1]]))
+    return {name: (loc.numpy(), scale.numpy()) for name, (loc, scale) in (("policy", policy), ("prior", prior), ("fused", fused))}
+
+
+def _draw_gaussians(ax: Any, gaussians: Mapping[str, tuple[np.ndarray, np.ndarray]], dim: int, title: str) -> None:
+    locs = np.array([g[0][dim] for g in gaussians.values()], dtype=float)
+    scales = np.array([g[1][dim] for g in gaussians.values()], dtype=float)
+    low, high = float((locs - 3.5 * scales).min()), float((locs + 3.5 * scales).max())
+    u = np.linspace(low, high, 400)
+    for (name, (loc, scale)), colour in zip(gaussians.items(), GAUSSIAN_COLOURS.values()):
+        mu, sigma = float(loc[dim]), float(scale[dim])
+        density = np.exp(-0.5 * ((u - mu) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+        ax.plot(u, density, color=colour, lw=2 if name == "fused" else 1.5, label=f"{name} ({mu:+.2f}, {sigma:.2f})")
+        ax.fill_between(u, density, color=colour, alpha=0.12)
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("pre-squash action u", fontsize=8)
+    ax.set_yticks([])
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=6.5, loc="upper right", title="(mean, std)", title_fontsize=6.5)
+
+
+def _positions(rollout: TensorDictBase, episode: int, end: int) -> np.ndarray:
+    """[end + 2, 2] robot positions: before every step, and after the last one."""
+    before = rollout.get("pose")[episode, : end + 1, :2]
+    after = rollout.get(("next", "pose"))[episode, end : end + 1, :2]
+    return torch.cat([before, after]).numpy()
+
+
+def plot_nav_episode(env: Any, rollouts: Mapping[str, TensorDictBase], episode: int, prior_space: str, path: Path) -> Path:
+    """The office-map figure for one navigation episode (see the module docstring)."""
+    from bcf_trl.envs.navigation.plot import plot_trajectory
+
+    mode = "bcf" if "bcf" in rollouts else "policy"
+    rollout = rollouts[mode]
+    end = episode_end(rollout, episode)
+    xy = _positions(rollout, episode, end)
+    std = policy_std(rollout, episode, end)
+    layout = env.layout(int(rollout.get("layout_id")[episode, 0, 0]))
+    fig = plt.figure(figsize=(11, 8.2))
+    grid = fig.add_gridspec(2, 4, height_ratios=[2.1, 1.0], hspace=0.45, wspace=0.12)
+    ax = fig.add_subplot(grid[0, :])
+    # One colour value per segment: the std of the step that drove it.
+    plot_trajectory(
+        ax,
+        layout,
+        xy,
+        std,
+        rollout.get("start_pos")[episode, 0].numpy(),
+        rollout.get("goal_pos")[episode, 0].numpy(),
+        goal_radius=env.goal_radius,
+        robot_radius=env.robot_radius,
+        label="policy std (mean over actions)",
+        cmap="plasma",
+    )
+    for other, style in (("prior", "--"), ("policy", ":")):
+        if other in rollouts and other != mode:
+            other_end = episode_end(rollouts[other], episode)
+            path_xy = _positions(rollouts[other], episode, other_end)
+            ax.plot(path_xy[:, 0], path_xy[:, 1], style, color=GAUSSIAN_COLOURS[other], lw=1.6, label=f"{other} only")
+    ax.plot([], [], color="tab:pink", lw=2.5, label=f"{mode} (coloured by policy std)")
+    points = {"A": int(np.argmax(std)), "B": int(np.argmin(std))}
+    for name, step in points.items():
+        x, y = xy[step]
+        ax.scatter([x], [y], s=260, facecolors="none", edgecolors=POINT_COLOURS[name], linewidths=2.5, zorder=5)
+        ax.annotate(name, (x, y), xytext=(8, 8), textcoords="offset points", fontsize=12, weight="bold", color=POINT_COLOURS[name])
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=5, frameon=False)
+    steps = end + 1
+    reached = bool(rollout.get(("next", "goal_reached"))[episode, : end + 1].any())
+    collided = bool(rollout.get(("next", "collision"))[episode, end])
+    outcome = "collision" if collided else ("goal reached" if reached else "goal not reached")
+    ax.set_title(f"episode {episode}: {mode}, {steps} steps, {outcome}")
+    for index, (name, step) in enumerate(points.items()):
+        gaussians = step_gaussians(rollout, episode, step, prior_space)
+        for dim, action_name in enumerate(NAV_ACTIONS):
+            sub = fig.add_subplot(grid[1, 2 * index + dim])
+            _draw_gaussians(sub, gaussians, dim, f"{name}: {action_name}\nstep {step}, policy std {std[step]:.2f}")
+            for spine in sub.spines.values():
+                spine.set_edgecolor(POINT_COLOURS[name])
+                spine.set_linewidth(2)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_panda_goal(env: Any, rollouts: Mapping[str, TensorDictBase], episode: int, path: Path) -> Path:
+    """Manipulability of each mode and the BCF policy's std over time for one goal."""
+    fig, (ax_m, ax_s) = plt.subplots(1, 2, figsize=(12, 4))
+    dt = float(env.control_dt)
+    goal = None
+    for mode, rollout in rollouts.items():
+        end = episode_end(rollout, episode)
+        t = (np.arange(end + 1) + 1) * dt
+        manip = rollout.get(("next", "manipulability"))[episode, : end + 1, 0].numpy()
+        reached = rollout.get(("next", "goal_reached"))[episode, : end + 1, 0].numpy()
+        failed = bool(rollout.get(("next", "terminated"))[episode, end, 0])
+        label = f"{mode}" + (" (failed)" if failed else "") + (" (reached)" if reached.any() else "")
+        ax_m.plot(t, manip, color=MODE_COLOURS.get(mode), lw=1.8, label=label)
+        if reached.any():
+            first = int(np.argmax(reached))
+            ax_m.scatter([t[first]], [manip[first]], color=MODE_COLOURS.get(mode), marker="*", s=120, zorder=5)
+        if failed:
+            ax_m.scatter([t[-1]], [manip[-1]], color=MODE_COLOURS.get(mode), marker="x", s=80, zorder=5)
+        goal = rollout.get(("sensors", "goal_pos"))[episode, 0].numpy()
+    ax_m.set_xlabel("time [s]")
+    ax_m.set_ylabel("manipulability sqrt(det(J J^T))")
+    ax_m.set_title("manipulability (star: goal reached, x: failure)")
+    ax_m.grid(alpha=0.3)
+    ax_m.legend(fontsize=8)
+    mode = "bcf" if "bcf" in rollouts else ("policy" if "policy" in rollouts else None)
+    if mode is not None:
+        rollout = rollouts[mode]
+        end = episode_end(rollout, episode)
+        t = (np.arange(end + 1) + 1) * dt
+        ax_s.plot(t, policy_std(rollout, episode, end), color=MODE_COLOURS[mode], lw=1.8, label="policy std (mean over joints)")
+        ax_s.set_ylim(bottom=0.0)
+        ax_s.set_ylabel("policy std (pre-squash)")
+        twin = ax_s.twinx()
+        share = rollout.get("prior_share")[episode, : end + 1].mean(-1).numpy()
+        twin.plot(t, share, "--", color=MODE_COLOURS["prior"], lw=1.3, label="prior share of the fused precision")
+        twin.set_ylim(0, 1)
+        twin.set_ylabel("prior share")
+        lines = ax_s.get_lines() + twin.get_lines()
+        ax_s.legend(lines, [line.get_label() for line in lines], fontsize=8, loc="lower right")
+        ax_s.set_title(f"{mode}: policy uncertainty and arbitration")
+    else:
+        ax_s.set_title("no policy rollout")
+    ax_s.set_xlabel("time [s]")
+    ax_s.grid(alpha=0.3)
+    goal_text = "" if goal is None else f" at ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}) m"
+    fig.suptitle(f"goal {episode}{goal_text}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_deployment(env: Any, policy: Any, rollouts: Mapping[str, TensorDictBase], run_dir: str | Path) -> list[Path]:
+    """Writes the deployment figures of the first episodes into ``run_dir``.
+
+    Args:
+        env: the evaluation env the rollouts came from (its arena layouts and constants).
+        policy: the BCF policy that was evaluated (its ``prior_space``).
+        rollouts: ``{mode: rollout}`` from :func:`~bcf_trl.evaluation.evaluate_modes`.
+        run_dir: the folder the PNGs are written to.
+
+    Returns:
+        The paths written: ``deployment_nav_episode{i}.png`` or ``deployment_panda_goal{i}.png``
+        for the first (up to three) episodes; none when no rollout holds the
+        policy's uncertainty the figures are about.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not rollouts:
+        return []
+    episodes = min(MAX_EPISODES, next(iter(rollouts.values())).shape[0])
+    name = getattr(env, "env_name", None)
+    paths: list[Path] = []
+    if name == "nav":
+        if not ({"bcf", "policy"} & set(rollouts)):
+            return []
+        prior_space = getattr(policy, "prior_space", "atanh")
+        for episode in range(episodes):
+            paths.append(plot_nav_episode(env, rollouts, episode, prior_space, run_dir / f"deployment_nav_episode{episode}.png"))
+    elif name == "panda":
+        for episode in range(episodes):
+            paths.append(plot_panda_goal(env, rollouts, episode, run_dir / f"deployment_panda_goal{episode}.png"))
+    else:
+        raise ConfigError(f"env: no deployment figures for env_name={name!r}; expected 'nav' or 'panda'")
+    return paths
+
+
+__all__ = ["episode_end", "plot_deployment", "plot_nav_episode", "plot_panda_goal", "policy_std", "step_gaussians"]
