@@ -115,14 +115,20 @@ def plot_nav_episode(env: Any, rollouts: Mapping[str, TensorDictBase], episode: 
         if other in rollouts and other != mode:
             other_end = episode_end(rollouts[other], episode)
             path_xy = _positions(rollouts[other], episode, other_end)
-            ax.plot(path_xy[:, 0], path_xy[:, 1], style, color=GAUSSIAN_COLOURS[other], lw=1.6, label=f"{other} only")
+            # Below the coloured trajectory: where the paths coincide, BCF's colours stay visible.
+            ax.plot(path_xy[:, 0], path_xy[:, 1], style, color=GAUSSIAN_COLOURS[other], lw=1.6, label=f"{other} only", zorder=1.5)
+    for shown in rollouts:
+        if shown in ("prior", "policy", "bcf") and bool(rollouts[shown].get(("next", "collision"))[episode, episode_end(rollouts[shown], episode)]):
+            end_xy = _positions(rollouts[shown], episode, episode_end(rollouts[shown], episode))[-1]
+            ax.scatter([end_xy[0]], [end_xy[1]], marker="X", s=110, color="k", zorder=6)
+    ax.scatter([], [], marker="X", s=60, color="k", label="collision")
     ax.plot([], [], color="tab:pink", lw=2.5, label=f"{mode} (coloured by policy std)")
     points = {"A": int(np.argmax(std)), "B": int(np.argmin(std))}
     for name, step in points.items():
         x, y = xy[step]
         ax.scatter([x], [y], s=260, facecolors="none", edgecolors=POINT_COLOURS[name], linewidths=2.5, zorder=5)
         ax.annotate(name, (x, y), xytext=(8, 8), textcoords="offset points", fontsize=12, weight="bold", color=POINT_COLOURS[name])
-    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=5, frameon=False)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=6, frameon=False)
     steps = end + 1
     reached = bool(rollout.get(("next", "goal_reached"))[episode, : end + 1].any())
     collided = bool(rollout.get(("next", "collision"))[episode, end])
