@@ -47,11 +47,11 @@ from torch import nn
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.config import validate_task
+from bcf_trl.envs import make_env
 from bcf_trl.exceptions import CheckpointError, ConfigError
 from bcf_trl.fusion import fuse_gaussians, mixture_moments, prior_to_presquash
 from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
 from bcf_trl.priors.base import ControlPrior, split_controller_output
-from bcf_trl.training import make_task_env
 
 OBSERVATION = "observation"
 
@@ -276,8 +276,8 @@ def load(
         env_cfg.update(env_options)
     cfg["env"] = env_cfg
     validate_task(cfg)
-    # Unbatched: make_task_env always batches, and deployment acts on one world.
-    env = make_task_env(cfg, 1)
+    # One world, never stepped: only its specs and constants are used.
+    env = make_env(env_cfg["name"], **{**{k: v for k, v in env_cfg.items() if k != "name"}, "batch_size": [1]})
     agent = make_agent(cfg, env)
     try:
         agent.loss.load_state_dict(state["agent"]["loss"])
