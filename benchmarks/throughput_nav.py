@@ -3,7 +3,9 @@
 Prints one JSON object on its last line:
   nav_steps_per_s       one world, through TorchRL ``env.step`` (random actions)
   nav_steps_per_s_n8    per world, batch [8]
-  nav_raw_steps_per_s   bare physics of one control step (substeps of mj_step2/mj_step1) + mj_multiRay
+  nav_raw_steps_per_s   bare MuJoCo of one control step: mj_step2/mj_step1 substeps of at most
+                        max_substep_travel at full speed (the classical way to bound the
+                        collision depth) + mj_multiRay; a fixed reference for the env's step
   torchrl_step_overhead_us   EnvBase.step time minus the env's own _step, one world
   apf_us_n32            median microseconds of one APF call on 32 tiled samples
 """
@@ -71,8 +73,10 @@ def _raw_steps_per_s(steps: int) -> float:
     groups = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)
     pnt = np.array([0.0, 0.0, env.laser_height])
     start = time.perf_counter()
+    substeps = max(1, math.ceil(env.max_linear_velocity * env.control_dt / env.collision_tolerance))
+    model.opt.timestep = env.control_dt / substeps
     for _ in range(steps):
-        for _ in range(env.substeps):
+        for _ in range(substeps):
             data.qvel[:] = (0.0, 0.0, 0.5)  # spin in place: never collides, same work per step
             mujoco.mj_step2(model, data)
             mujoco.mj_step1(model, data)

@@ -188,3 +188,61 @@ def test_fixed_length_episode_truncates() -> None:
 def test_bad_options_name_the_field(options: dict, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         make_env("nav", **options)
+
+
+def test_sensed_clearance_matches_the_layout_geometry() -> None:
+    """The robot geom's margin contacts report the exact clearance the collision check relies on."""
+    env = make_env("nav", arena_file="cluttered")
+    env.set_seed(0)
+    env.reset()
+    world = env.worlds[0]
+    layout = env.layout(int(env.reset()["layout_id"]))
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(5000):
+        x, y = rng.uniform([-5.7, -2.7], [5.7, 2.7])
+        true = float(layout.obstacle_distance(np.array([x, y]))) - env.robot_radius
+        if true < -0.05:
+            continue  # deep inside an obstacle: never reached with a small tolerance
+        sensed = world._set_pose(float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
+        if true < world.margin - 1e-3:
+            assert sensed == pytest.approx(true, abs=1e-3)
+            checked += 1
+        else:
+            assert sensed >= world.margin - 1e-3
+    assert checked > 300
+
+
+def test_prev_action_sensor_is_the_executed_action() -> None:
+    env = make_env("nav", batch_size=[2])
+    env.set_seed(0)
+    td = env.reset()
+    assert torch.equal(td["sensors", "prev_action"], torch.zeros(2, 2))
+    action = torch.tensor([[0.3, -2.0], [float("nan"), 0.5]])
+    out = env.step(td.set("action", action))["next"]
+    torch.testing.assert_close(out["sensors", "prev_action"], torch.tensor([[0.3, -1.0], [0.0, 0.5]]))
+    torch.testing.assert_close(out["observation"][:, 17:], out["sensors", "prev_action"])
+    out["sensors", "prev_action"].add_(1.0)  # entries never alias each other or the env's state
+    assert out["observation"][0, 17] == pytest.approx(0.3)
+
+
+def test_env_randomness_ignores_the_global_generators() -> None:
+    def run() -> torch.Tensor:
+        env = make_env("nav", batch_size=[2])
+        env.set_seed(5)
+        rollout = env.rollout(30, lambda td: td.set("action", torch.full((2, 2), 0.7)), break_when_any_done=False)
+        return rollout["next", "sensors", "laser"]
+
+    torch.manual_seed(0)
+    np.random.seed(0)
+    a = run()
+    torch_state, numpy_state = torch.get_rng_state(), np.random.get_state()[1].copy()
+    torch.manual_seed(1)
+    np.random.seed(1)
+    b = run()
+    assert torch.equal(a, b)
+    torch.manual_seed(0)
+    np.random.seed(0)
+    run()
+    assert torch.equal(torch.get_rng_state(), torch_state)
+    assert np.array_equal(np.random.get_state()[1], numpy_state)

@@ -6,7 +6,9 @@ each world is a :class:`~bcf_trl.envs.navigation.robot.RobotWorld`.
 Entries (reset and step): ``observation`` [*, 19] = 15 laser bins / range,
 goal distance / 10 m, goal angle / pi, previous action; ``("sensors",
 "laser")`` [*, beams] ranges in metres; ``("sensors", "goal_polar")`` [*, 2]
-(distance m, angle rad); ``pose`` [*, 3]; ``start_pos``/``goal_pos`` [*, 2];
+(distance m, angle rad); ``("sensors", "prev_action")`` [*, 2] the action
+executed at the previous step (clipped to [-1, 1]; zero after a reset), what a
+robot's driver knows it last commanded; ``pose`` [*, 3]; ``start_pos``/``goal_pos`` [*, 2];
 ``layout_id`` [*, 1]; ``path_length`` [*, 1]; ``step_count`` [*, 1];
 ``collision``/``goal_reached`` [*, 1]; done flags; ``reward`` after a step.
 """
@@ -67,8 +69,9 @@ class NavigationEnv(EnvBase):
         laser_noise: std of the Gaussian range noise in metres (0 turns it off).
         laser_bins: number of bins (min over beams) in the observation.
         laser_height: height of the laser plane in metres.
-        max_substep_travel: longest robot travel per physics substep in metres;
-            it bounds how deep a collision can be before it is detected.
+        max_substep_travel: longest robot travel in metres beyond the last
+            measured clearance before the clearance is measured again; it bounds
+            how deep a collision can be before it is detected.
         grid_resolution: cell size in metres of the A* grid used by the metrics.
     """
 
@@ -120,16 +123,18 @@ class NavigationEnv(EnvBase):
             raise ConfigError(f"arena_file: expected a path, a shipped arena name or a list of them, got {arena_file!r}")
         self.arenas: list[Arena] = [load_arena(n, robot_radius=self.robot_radius) for n in names]
 
-        # Unicycle commands turn into joint velocities every substep (Euler).
-        self.substeps = max(1, math.ceil(self.max_linear_velocity * self.control_dt / travel))
-        model, index = build_model(self.robot_radius, self.laser_height, self.control_dt / self.substeps)
+        self.collision_tolerance = travel
+        # One clearance query per control step in free space: sense at least one step's travel ahead.
+        margin = self.max_linear_velocity * self.control_dt + travel
+        model, index = build_model(self.robot_radius, self.laser_height, self.control_dt, margin)
         # Beam i of B covers [-90, 90] degrees evenly, from the robot's right to its left.
         self.beam_angles = np.linspace(-math.pi / 2, math.pi / 2, self.laser_beams)
         self._bin_starts = np.linspace(0, self.laser_beams, self.laser_bins + 1).astype(int)[:-1]
         self._n = int(np.prod(batch_size)) if len(batch_size) else 1
+        self._laser = np.full((self._n, self.laser_beams), self.laser_range)
         self.worlds = [
-            RobotWorld(model, index, self.substeps, self.beam_angles, self.laser_range, self.laser_height)
-            for _ in range(self._n)
+            RobotWorld(model, index, travel, self.beam_angles, self.laser_range, self.laser_height, self._laser[i])
+            for i in range(self._n)
         ]
         self.model = model
         self.shortest_paths = ShortestPaths(self.grid_resolution, self.robot_radius)
@@ -150,6 +155,7 @@ class NavigationEnv(EnvBase):
             sensors=Composite(
                 laser=Bounded(0.0, self.laser_range, shape=(*b, self.laser_beams), dtype=f32, device=self.device),
                 goal_polar=Unbounded(shape=(*b, 2), dtype=f32, device=self.device),
+                prev_action=Bounded(-1.0, 1.0, shape=(*b, 2), dtype=f32, device=self.device),
                 shape=b,
                 device=self.device,
             ),
@@ -174,16 +180,51 @@ class NavigationEnv(EnvBase):
         )
 
     def _alloc_state(self) -> None:
-        n = self._n
-        self._pose = np.zeros((n, 3))
+        n, beams, bins = self._n, self.laser_beams, self.laser_bins
         self._start = np.zeros((n, 2))
         self._goal = np.zeros((n, 2))
         self._prev_action = np.zeros((n, 2))
-        self._laser = np.full((n, self.laser_beams), self.laser_range)
         self._steps = np.zeros(n, dtype=np.int64)
-        self._path = np.zeros(n)
-        self._collision = np.zeros(n, dtype=bool)
-        self._layout = np.zeros(n, dtype=np.int64)
+        self._path = [0.0] * n
+        self._collision = [False] * n
+        self._layout = [0] * n
+        self._noise = np.zeros((n, beams))
+        # Output layout of a world's float32 row: laser | observation | sensors' scalars
+        # | pose | start | goal | path length | reward, split into entries at the end.
+        widths = {"laser": beams, "observation": bins + 4, "goal_polar": 2, "prev_action": 2, "pose": 3,
+                  "start_pos": 2, "goal_pos": 2, "path_length": 1, "reward": 1}  # fmt: skip
+        self._float_keys = list(widths)
+        self._float_widths = tuple(widths.values())
+        self._float_shape = (*self.batch_size, sum(self._float_widths))
+        # Everything after the laser bins is a per-world scalar, written at once from
+        # _scalars: goal distance / 10, angle / pi, previous action (the observation's
+        # tail), then the sensor and info values.
+        self._scalar_start = beams + bins
+        self._scalars = np.zeros((n, sum(self._float_widths) - self._scalar_start))
+        # collision, goal_reached, terminated, truncated, done; layout_id, step_count.
+        self._flags = np.zeros((n, 5), dtype=bool)
+        self._counters = np.zeros((n, 2), dtype=np.int64)
+        self._flag_shape = (*self.batch_size, 5)
+        self._counter_shape = (*self.batch_size, 2)
+        self._cpu = self.device == torch.device("cpu")
+
+    def _record(self, i: int) -> None:
+        """Writes world i's scalar outputs from its pose and the task state."""
+        x, y, yaw = self.worlds[i].pose
+        gx, gy = self._goal[i]
+        dx, dy = gx - x, gy - y
+        distance = math.hypot(dx, dy)
+        angle = (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
+        p0, p1 = self._prev_action[i]
+        sx, sy = self._start[i]
+        reached = distance < self.goal_radius
+        self._scalars[i] = (distance / GOAL_DISTANCE_SCALE, angle / math.pi, p0, p1, distance, angle, p0, p1,
+                            x, y, yaw, sx, sy, gx, gy, self._path[i], reached)  # fmt: skip
+        collided = self._collision[i]
+        steps = int(self._steps[i])
+        truncated = steps >= self.max_episode_steps
+        self._flags[i] = (collided, reached, collided, truncated, collided or truncated)
+        self._counters[i] = (self._layout[i], steps)
 
     # ------------------------------------------------------------------ episode
 
@@ -221,67 +262,56 @@ class NavigationEnv(EnvBase):
         self._layout[i] = self._register_layout(layout)
         self._start[i] = start
         self._goal[i] = goal
-        self._pose[i] = self.worlds[i].pose
         self._prev_action[i] = 0.0
         self._steps[i] = 0
         self._path[i] = 0.0
         self._collision[i] = False
-        self._laser[i] = self.worlds[i].scan()
+        self.worlds[i].scan()  # writes self._laser[i]
+        self._record(i)
 
     def _outputs(self, reward: bool) -> TensorDictBase:
-        b = self.batch_size
-        laser = self._laser
-        if self.laser_noise > 0:
-            laser = np.clip(laser + self._rng.normal(0.0, self.laser_noise, laser.shape), 0.0, self.laser_range)
-        bins = np.minimum.reduceat(laser, self._bin_starts, axis=1)
-        delta = self._goal - self._pose[:, :2]
-        distance = np.hypot(delta[:, 0], delta[:, 1])
-        angle = np.arctan2(delta[:, 1], delta[:, 0]) - self._pose[:, 2]
-        angle = (angle + math.pi) % (2 * math.pi) - math.pi
-        observation = np.concatenate(
-            [bins / self.laser_range, (distance / GOAL_DISTANCE_SCALE)[:, None], (angle / math.pi)[:, None], self._prev_action],
-            axis=1,
-        )
-        reached = distance < self.goal_radius
-        truncated = self._steps >= self.max_episode_steps
-        # One fresh buffer per dtype, sliced into entries: a rollout keeps every
+        beams, bins = self.laser_beams, self.laser_bins
+        # Fresh buffers every call, split into entries: a rollout keeps every
         # step's tensors, so nothing may alias the state arrays updated in place.
-        floats = torch.from_numpy(
-            np.concatenate(
-                [observation, laser, distance[:, None], angle[:, None], self._pose, self._start, self._goal,
-                 self._path[:, None], reached[:, None]],
-                axis=1,
-                dtype=np.float32,
-            )
-        ).reshape(*b, -1)
-        flags = torch.from_numpy(
-            np.stack([self._collision, reached, self._collision, truncated, self._collision | truncated], axis=1)
-        ).reshape(*b, 5)
-        counters = torch.from_numpy(np.stack([self._layout, self._steps], axis=1)).reshape(*b, 2)
-        nobs, nbeam = observation.shape[1], self.laser_beams
-        o = nobs + nbeam
-        sensors = TensorDict._new_unsafe(
-            {"laser": floats[..., nobs:o], "goal_polar": floats[..., o : o + 2]}, batch_size=b
-        )
+        floats = np.empty((self._n, self._float_shape[-1]), dtype=np.float32)
+        laser = floats[:, :beams]
+        if self.laser_noise > 0:
+            noise = self._noise
+            self._rng.standard_normal(out=noise)
+            noise *= self.laser_noise
+            noise += self._laser
+            np.maximum(noise, 0.0, out=noise)
+            np.minimum(noise, self.laser_range, out=laser)
+        else:
+            laser[:] = self._laser
+        start = self._scalar_start
+        np.minimum.reduceat(laser, self._bin_starts, axis=1, out=floats[:, beams:start])
+        floats[:, beams:start] *= 1.0 / self.laser_range
+        floats[:, start:] = self._scalars
+        f = torch.from_numpy(floats).view(self._float_shape).split_with_sizes(self._float_widths, -1)
+        g = torch.from_numpy(self._flags.copy()).view(self._flag_shape).split_with_sizes((1, 1, 1, 1, 1), -1)
+        c = torch.from_numpy(self._counters.copy()).view(self._counter_shape).split_with_sizes((1, 1), -1)
+        b = self.batch_size
+        sensors = TensorDict._new_unsafe({"laser": f[0], "goal_polar": f[2], "prev_action": f[3]}, batch_size=b)
         source = {
-            "observation": floats[..., :nobs],
+            "observation": f[1],
             "sensors": sensors,
-            "pose": floats[..., o + 2 : o + 5],
-            "start_pos": floats[..., o + 5 : o + 7],
-            "goal_pos": floats[..., o + 7 : o + 9],
-            "path_length": floats[..., o + 9 : o + 10],
-            "layout_id": counters[..., 0:1],
-            "step_count": counters[..., 1:2],
-            "collision": flags[..., 0:1],
-            "goal_reached": flags[..., 1:2],
-            "terminated": flags[..., 2:3],
-            "truncated": flags[..., 3:4],
-            "done": flags[..., 4:5],
+            "pose": f[4],
+            "start_pos": f[5],
+            "goal_pos": f[6],
+            "path_length": f[7],
+            "layout_id": c[0],
+            "step_count": c[1],
+            "collision": g[0],
+            "goal_reached": g[1],
+            "terminated": g[2],
+            "truncated": g[3],
+            "done": g[4],
         }
         if reward:
-            source["reward"] = floats[..., o + 10 : o + 11]
+            source["reward"] = f[8]
         out = TensorDict._new_unsafe(source, batch_size=b)
-        return out if self.device == torch.device("cpu") else out.to(self.device)
+        return out if self._cpu else out.to(self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
@@ -294,21 +324,30 @@ class NavigationEnv(EnvBase):
         return self._outputs(reward=False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").detach().cpu().numpy().reshape(self._n, 2).astype(np.float64)
-        action = np.clip(np.nan_to_num(action, nan=0.0, posinf=1.0, neginf=-1.0), -1.0, 1.0)
-        linear = action[:, 0] * self.max_linear_velocity
-        angular = action[:, 1] * self.max_angular_velocity
-        for i, world in enumerate(self.worlds):
-            if not self._collision[i]:  # a collided robot stays where it touched
-                if world.move(float(linear[i]), float(angular[i])):
-                    self._collision[i] = True
-                pose = world.pose
-                self._path[i] += math.hypot(pose[0] - self._pose[i, 0], pose[1] - self._pose[i, 1])
-                self._pose[i] = pose
-                self._laser[i] = world.scan()
-        self._prev_action[:] = action
-        self._steps += 1
+        action = self._prev_action  # the executed action becomes the next "previous action"
+        np.maximum(tensordict.get("action").detach().reshape(self._n, 2).cpu().numpy(), -1.0, out=action)
+        np.minimum(action, 1.0, out=action)
+        if np.isnan(action).any():  # +-inf were clipped to +-1; NaN commands nothing
+            action[np.isnan(action)] = 0.0
+        vmax, wmax, dt = self.max_linear_velocity, self.max_angular_velocity, self.control_dt
+        steps = self._steps  # in place: an nn.Module attribute assignment is slow
+        steps += 1
+        path, collision = self._path, self._collision
+        for i, (world, (linear, angular)) in enumerate(zip(self.worlds, action.tolist())):
+            if not collision[i]:  # a collided robot stays where it touched
+                x, y = world.x, world.y
+                collision[i] = world.move(linear * vmax, angular * wmax, dt)
+                path[i] += math.hypot(world.x - x, world.y - y)
+                world.scan()  # writes self._laser[i]
+            self._record(i)
         return self._outputs(reward=True)
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        # _outputs already writes every reward and done entry with its spec's shape
+        # and dtype (check_env_specs tests it): the generic completion is a no-op.
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)

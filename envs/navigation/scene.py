@@ -13,9 +13,10 @@ trees built at compile time: moving a body keeps its tree valid (it lives in
 the body frame) and shrinking a geom inside a larger tree stays conservative,
 whereas moving geoms of the world body would leave its tree stale.
 
-Contacts are generated only on penetration (zero margin), and the task stops
-the robot at the first penetrating contact, before the constraint solver ever
-pushes back: a contact is a collision sensor, not a bumper.
+The robot is kinematic (its pose is written, never integrated by the solver).
+Its geom has a sensing margin with an equal gap: obstacles within the margin
+produce inactive contacts that report the clearance (``contact.dist``), and a
+negative clearance is a collision: a contact is a range sensor, not a bumper.
 """
 
 from __future__ import annotations
@@ -61,13 +62,17 @@ class SceneIndex:
     cylinder_bodies: np.ndarray
 
 
-def build_model(robot_radius: float, laser_height: float, timestep: float) -> tuple[mujoco.MjModel, SceneIndex]:
+def build_model(
+    robot_radius: float, laser_height: float, timestep: float, sensing_margin: float
+) -> tuple[mujoco.MjModel, SceneIndex]:
     """Compiles the navigation model.
 
     Args:
         robot_radius: radius of the robot disc in metres.
         laser_height: height of the laser origin above the floor.
-        timestep: physics substep in seconds.
+        timestep: the model's time step in seconds (the control period).
+        sensing_margin: clearance in metres below which obstacles are reported
+            as (inactive) contacts with their distance.
 
     Returns:
         The compiled model and the ids of its writable elements.
@@ -121,6 +126,8 @@ def build_model(robot_radius: float, laser_height: float, timestep: float) -> tu
         size=[robot_radius, laser_height, 0.0],
         pos=[0.0, 0.0, laser_height],
         group=ROBOT_GROUP,
+        margin=sensing_margin,
+        gap=sensing_margin,
         rgba=[0.2, 0.7, 0.3, 1.0],
     )
     robot.add_site(name="laser", pos=[0.0, 0.0, laser_height])
