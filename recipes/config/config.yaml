@@ -10,6 +10,7 @@ defaults:
 seed: 0
 resume: false              # continue from <run dir>/checkpoint.pt
 progress: true             # tqdm bar
+plot: true                 # deployment figures of the final evaluation in the run folder
 
 # --- BCF (DESIGN §2)
 members: 10                # M, ensemble size

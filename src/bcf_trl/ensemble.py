@@ -195,12 +195,14 @@ class EnsembleActor(TensorDictModuleBase):
         loc, scale = loc.movedim(0, -2), scale.movedim(0, -2)
         tensordict.set("ensemble_loc", loc)
         tensordict.set("ensemble_scale", scale)
-        finite = torch.isfinite(loc).all(-1).all(-1) & torch.isfinite(scale).all(-1).all(-1) & (scale > 0).all(-1).all(-1)
-        # Non-finite members must not poison mixture_moments' input checks;
-        # the policy replaces those samples by the prior (see BCFPolicy).
-        safe_loc = torch.where(finite[..., None, None], loc, torch.zeros_like(loc))
-        safe_scale = torch.where(finite[..., None, None], scale, torch.ones_like(scale))
-        policy_loc, policy_scale = mixture_moments(safe_loc, safe_scale, dim=-2)
+        # NaN and inf survive the sum, so one reduction checks both tensors.
+        finite = torch.isfinite(loc + scale).all(-1).all(-1)
+        if not bool(finite.all()):
+            # Non-finite members must not poison mixture_moments' input checks;
+            # the policy replaces those samples by the prior (see BCFPolicy).
+            loc = torch.where(finite[..., None, None], loc, torch.zeros_like(loc))
+            scale = torch.where(finite[..., None, None], scale, torch.ones_like(scale))
+        policy_loc, policy_scale = mixture_moments(loc, scale, dim=-2)
         tensordict.set("policy_loc", policy_loc)
         tensordict.set("policy_scale", policy_scale)
         tensordict.set("policy_finite", finite.unsqueeze(-1))

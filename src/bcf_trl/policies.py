@@ -98,19 +98,23 @@ class BCFPolicy(TensorDictModuleBase):
         else:
             loc, scale = tensordict.get("policy_loc"), tensordict.get("policy_scale")
             share = torch.zeros_like(loc)
-        prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
-        loc = torch.where(finite, loc, prior_loc)
-        scale = torch.where(finite, scale, tensordict.get("prior_scale"))
-        share = torch.where(finite, share, torch.ones_like(share))
+        fallback = ~finite
+        if bool(fallback.any()):
+            prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
+            loc = torch.where(finite, loc, prior_loc)
+            scale = torch.where(finite, scale, tensordict.get("prior_scale"))
+            share = torch.where(finite, share, torch.ones_like(share))
         action = squash_sample(loc, scale)
         # Last line of defence: a non-finite value here can only come from the
         # controller itself; a zero command is the safe stop.
         action_ok = torch.isfinite(action).all(-1, keepdim=True)
-        action = torch.where(action_ok, action, torch.zeros_like(action))
+        if not bool(action_ok.all()):
+            action = torch.where(action_ok, action, torch.zeros_like(action))
+            fallback = fallback | ~action_ok
         tensordict.set("loc", loc)
         tensordict.set("scale", scale)
         tensordict.set("prior_share", share)
-        tensordict.set("fallback", ~finite | ~action_ok)
+        tensordict.set("fallback", fallback)
         tensordict.set("action", action)
         return tensordict
 

@@ -248,9 +248,11 @@ class Trainer:
         return evaluate_modes(self.eval_env, self.agent.policy, self.cfg["eval"]["modes"], seed=self.cfg["eval"]["seed"], keep_rollouts=keep_rollouts)
 
     def _evaluate_and_log(self) -> dict[str, dict[str, Any]]:
-        summaries, _ = self.evaluate()
+        # The final evaluation's rollouts feed the deployment figures.
+        final = self.frames >= self.total_frames
+        summaries, rollouts = self.evaluate(keep_rollouts=final and self.cfg.get("plot", True))
         self._log({f"eval/{mode}/{k}": v for mode, s in summaries.items() for k, v in s.items() if isinstance(v, (int, float))})
-        self._last_eval = (self.frames, summaries)
+        self._last_eval = (self.frames, summaries, rollouts)
         return summaries
 
     def _log(self, row: Mapping[str, Any]) -> None:
@@ -313,9 +315,9 @@ class Trainer:
 
     def finish(self, interrupted: bool = False) -> dict[str, Any]:
         """Final evaluation, eval.json and the learning curve."""
-        last_frames, summaries = getattr(self, "_last_eval", (None, None))
-        if last_frames != self.frames:
-            summaries = self._evaluate_and_log()
+        if getattr(self, "_last_eval", (None,))[0] != self.frames:
+            self._evaluate_and_log()
+        _, summaries, rollouts = self._last_eval
         result = {
             "env": self.cfg["env"]["name"],
             "algo": self.cfg["algo"]["name"],
@@ -328,5 +330,10 @@ class Trainer:
         }
         (self.run_dir / "eval.json").write_text(json.dumps(result, indent=2))
         plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png", title=f"BCF on {self.cfg['env']['name']}")
+        if rollouts:
+            from bcf_trl.deployment_plots import plot_deployment
+
+            result["figures"] = [str(p) for p in plot_deployment(self.eval_env, self.agent.policy, rollouts, self.run_dir)]
+            (self.run_dir / "eval.json").write_text(json.dumps(result, indent=2))
         self.table = format_table(summaries)
         return result
