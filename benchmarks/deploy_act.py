@@ -5,7 +5,9 @@ not depend on the weights. The prior is the task's APF controller with the
 laser's Monte-Carlo noise; the observation is the first one of a seeded
 episode. Every mode (bcf, policy, prior) is timed, in alternation, with the
 default (one intra-op thread inside ``act``) and with the process's threads
-(``*_all_threads``).
+(``*_all_threads``), next to the BCFPolicy module called through TensorDict
+(``bcf_policy_module``), and the two halves of a BCF action: the ensemble
+network alone and the Monte-Carlo prior alone (one thread unless ``*_all_threads``).
 
 Prints one JSON object as its last line; the headline figures are
 ``bcf_us`` / ``bcf_hz`` (the default) and ``target_hz`` (1000).
@@ -19,6 +21,7 @@ import statistics
 import time
 
 import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.agent import make_agent
 from bcf_trl.deploy import DeployedBCF
@@ -80,6 +83,43 @@ def main() -> None:
     for mode in DEPLOY_MODES:
         calls[mode] = lambda mode=mode: default.act(sensors, mode)
         calls[f"{mode}_all_threads"] = lambda mode=mode: threaded.act(sensors, mode)
+    # Reference points in the same run: the BCFPolicy module through TensorDict
+    # (what a TorchRL collector calls), and the two halves of a BCF action.
+    frame = first.select("observation", "sensors")
+    obs = first["observation"]
+    sensor_td = frame.select("sensors")
+
+    def module_call():
+        with torch.inference_mode(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return agent.policy(frame.clone())
+
+    def network_call():
+        with torch.inference_mode():
+            return agent.actor_network(obs.expand(args.members, *obs.shape))
+
+    def prior_call():
+        with torch.inference_mode():
+            return agent.policy.prior(sensor_td.clone())
+
+    def one_thread(fn):
+        def call():
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                return fn()
+            finally:
+                torch.set_num_threads(threads)
+
+        return call
+
+    calls.update(
+        {
+            "bcf_policy_module_all_threads": module_call,
+            "bcf_policy_module": one_thread(module_call),
+            "ensemble_network": one_thread(network_call),
+            "control_prior": one_thread(prior_call),
+        }
+    )
     medians = timed_medians(calls, repeats=args.repeats, warmup=50)
     result = {
         "env": "nav",

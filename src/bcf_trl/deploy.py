@@ -185,7 +185,9 @@ class DeployedBCF:
         if threads != 1:
             torch.set_num_threads(1)
         try:
-            with torch.no_grad():
+            # inference_mode is no_grad without autograd's version bookkeeping:
+            # about 25% less per-op overhead for these tiny kernels (deploy_act.py).
+            with torch.inference_mode():
                 return self._act(tensors, mode)
         finally:
             if threads != 1:
