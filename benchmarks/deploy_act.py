@@ -74,7 +74,7 @@ def main() -> None:
     env.set_seed(0)
     first = env.reset()[0]
     sensors = {"observation": first["observation"].numpy()}
-    sensors.update({name: first["sensors", name].numpy() for name in ("laser", "goal_polar")})
+    sensors.update({name: value.numpy() for name, value in first["sensors"].items()})
     # The default (one intra-op thread inside act) against the process's thread count.
     default = DeployedBCF.from_agent(agent, env)
     threaded = DeployedBCF.from_agent(agent, env, single_thread=False)

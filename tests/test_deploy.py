@@ -14,11 +14,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from bcf_trl.agent import make_agent
 from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.deploy import DeployedBCF, load
+from bcf_trl.ensemble import EnsembleActor, make_actor_network
 from bcf_trl.exceptions import CheckpointError, ConfigError
-from bcf_trl.priors import make_controller
+from bcf_trl.policies import BCFPolicy
+from bcf_trl.priors import ControlPrior, make_controller
 from bcf_trl.training import Trainer, make_task_env
-
-NAV_SENSORS = ("laser", "goal_polar")
 
 
 def tiny_config(env: dict, prior: dict, sigma_model) -> dict:
@@ -87,9 +87,10 @@ def nav_frames(env, steps: int = 6, seed: int = 3) -> list[TensorDict]:
     return frames
 
 
-def as_numpy(frame: TensorDict, names=NAV_SENSORS) -> dict[str, np.ndarray]:
+def as_numpy(frame: TensorDict) -> dict[str, np.ndarray]:
+    """What a robot driver passes: the observation and every raw sensor, by name."""
     sensors = {"observation": frame["observation"].numpy()}
-    sensors.update({name: frame["sensors", name].numpy() for name in names})
+    sensors.update({name: value.numpy() for name, value in frame["sensors"].items()})
     return sensors
 
 
@@ -147,20 +148,40 @@ def test_prior_mode_is_the_controller_on_clean_sensors(nav_checkpoint, reference
         np.testing.assert_allclose(action, expected.numpy(), atol=1e-7)
 
 
-def test_act_is_a_pure_function_of_its_input(nav_checkpoint, reference):
-    frame = nav_frames(reference[1], steps=1)[0]
-    deployed = load(nav_checkpoint)
-    first = deployed.act(as_numpy(frame))
-    deployed.act(as_numpy(nav_frames(reference[1], steps=2, seed=9)[1]))
-    again = deployed.act(as_numpy(frame))
+class Squash:
+    """A controller whose action moves with its (noisy) sensor: tanh(x)."""
+
+    in_keys = [("sensors", "x")]
+    noise_keys = [("sensors", "x")]
+    action_dim = 2
+
+    def __call__(self, td):
+        return torch.tanh(td["sensors", "x"])
+
+
+def squash_deployment(seed):
+    network = make_actor_network(2, 4, 2, (8,))
+    policy = BCFPolicy(EnsembleActor(network, 2), ControlPrior(Squash(), sigma_d=0.01, sigma_model=0.3, num_samples=16))
+    return DeployedBCF(policy, {"observation": (4,), "x": (2,)}, seed=seed)
+
+
+def test_act_is_a_pure_function_of_its_input():
+    torch.manual_seed(0)
+    deployed = squash_deployment(seed=7)
+    x = np.array([0.2, -0.5], dtype=np.float32)
+    sensors = {"observation": np.zeros(4, dtype=np.float32), "x": x}
+    first = deployed.act(sensors)
+    deployed.act({**sensors, "x": np.array([1.0, 1.0], dtype=np.float32)})
+    again = deployed.act(sensors)
     np.testing.assert_array_equal(first[0], again[0])
-    np.testing.assert_array_equal(first[1]["prior_scale"], again[1]["prior_scale"])
-    # Fresh noise: near a wall (where laser noise moves the APF) the Monte-Carlo mean changes per call.
-    near_wall = {**as_numpy(frame), "laser": np.full(60, 0.6, dtype=np.float32)}
-    fresh = load(nav_checkpoint, seed=None)
-    means = {tuple(fresh.act(near_wall)[1]["prior_loc"]) for _ in range(4)}
-    assert len(means) > 1
-    assert len({tuple(deployed.act(near_wall)[1]["prior_loc"]) for _ in range(4)}) == 1
+    # The Monte-Carlo statistics, computed here from the same seeded draws.
+    noise = torch.randn(16, 2, generator=torch.Generator().manual_seed(7)).numpy().astype(np.float64)
+    samples = np.tanh(x.astype(np.float64) + 0.3 * noise)
+    np.testing.assert_allclose(first[1]["prior_loc"], samples.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(first[1]["prior_scale"], samples.std(0), rtol=1e-4)
+    # seed=None: fresh noise, so the estimate changes from call to call.
+    fresh = squash_deployment(seed=None)
+    assert len({tuple(fresh.act(sensors)[1]["prior_loc"]) for _ in range(4)}) == 4
 
 
 def test_broken_ensemble_falls_back_to_the_prior(nav_checkpoint, reference):
@@ -175,11 +196,13 @@ def test_broken_ensemble_falls_back_to_the_prior(nav_checkpoint, reference):
         np.testing.assert_allclose(action, prior, atol=1e-5)
 
 
-def test_actions_stay_finite_and_bounded_on_extreme_input(nav_checkpoint):
+def test_actions_stay_finite_and_bounded_on_extreme_input(nav_checkpoint, reference):
     deployed = load(nav_checkpoint)
     rng = np.random.default_rng(0)
+    template = as_numpy(nav_frames(reference[1], steps=1)[0])
     for scale in (1.0, 1e3, 1e30):
         sensors = {
+            **template,
             "observation": (rng.standard_normal(19) * scale).astype(np.float32),
             "laser": rng.uniform(0.0, 1.5, 60).astype(np.float32),
             "goal_polar": np.array([rng.uniform(0, 10), rng.uniform(-math.pi, math.pi)], dtype=np.float32),
@@ -230,7 +253,7 @@ def test_panda_from_agent_matches_the_policy():
     deployed = DeployedBCF.from_agent(agent, env)
     env.set_seed(0)
     frame = env.reset()[0]
-    sensors = as_numpy(frame, names=("qpos", "qvel", "goal_pos", "ee_pos"))
+    sensors = as_numpy(frame)
     assert set(deployed.required) == {"observation", "qpos", "goal_pos"}
     for mode in ("bcf", "policy", "prior"):
         action, info = deployed.act(sensors, mode)
@@ -238,3 +261,14 @@ def test_panda_from_agent_matches_the_policy():
         assert action.shape == (7,)
         np.testing.assert_allclose(action, expected["action"].numpy(), atol=1e-6)
         assert info["prior_info"]["no_solution"].dtype == np.bool_
+
+
+def test_from_agent_leaves_the_shared_prior_untouched():
+    """Wrapping a training agent must not change the generator its collector samples with."""
+    cfg = copy.deepcopy(NAV_CONFIG)
+    env = make_task_env(cfg, 1)
+    agent = make_agent(cfg, env)
+    deployed = DeployedBCF.from_agent(agent, env)
+    env.set_seed(0)
+    deployed.act(as_numpy(env.reset()[0]))
+    assert agent.policy.prior.generator is None

@@ -6,8 +6,9 @@
 What the caller passes. ``sensors`` maps names to arrays: ``"observation"``,
 the policy input exactly as the task env builds it (19 values for ``nav``, 20
 for ``panda``), plus every raw sensor the control prior reads, by the name of
-its ``("sensors", name)`` entry in the env (``laser`` and ``goal_polar`` for
-the navigation priors, ``qpos`` and ``goal_pos`` for the Panda priors). The
+its ``("sensors", name)`` entry in the env (e.g. ``laser`` and ``goal_polar``
+for the navigation priors, ``qpos`` and ``goal_pos`` for the Panda priors;
+``DeployedBCF.required`` lists them). The
 observation is not rebuilt from the sensors: the robot's driver already
 produces it for the policy, and rebuilding it here would duplicate the task's
 normalisation. Other sensors of the task (e.g. ``qvel``) are accepted and
@@ -25,6 +26,8 @@ logging, so the cost of a call does not depend on the mode beyond one extra
 controller call in ``prior`` mode. A non-finite ensemble output falls back to
 the prior (``fallback`` is then True); a non-finite controller output becomes
 the zero command. The action is always finite and within [-1, 1].
+
+Gradients are never tracked: ``act`` runs under ``torch.inference_mode``.
 
 Monte-Carlo noise. With ``seed`` an integer (the default), the prior's sensor
 noise is drawn from a generator re-seeded at every call, so ``act`` is a pure
@@ -80,7 +83,7 @@ class DeployedBCF:
             region waits for a descheduled thread: ``benchmarks/deploy_act.py``
             measured one thread 10x faster on a busy 2-core host.
 
-    Build one with :func:`load` (from a checkpoint) or :meth:`from_agent`.
+    Build one with :func:`load` (from a checkpoint), :meth:`from_agent` or :meth:`from_policy`.
     """
 
     def __init__(
@@ -111,27 +114,29 @@ class DeployedBCF:
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
-        self._prior.generator = self._generator
-        self._actor_network.eval()
 
     # ------------------------------------------------------------ builders
     @classmethod
-    def from_agent(cls, agent: Agent, env: Any, seed: int | None = 0, single_thread: bool = True) -> DeployedBCF:
-        """Wraps an agent built by :func:`~bcf_trl.agent.make_agent` (trained or not).
+    def from_policy(cls, policy: BCFPolicy, env: Any, seed: int | None = 0, single_thread: bool = True) -> DeployedBCF:
+        """Wraps a BCF policy; the sensor names and shapes come from ``env``'s specs.
 
         Args:
-            agent: the agent; its policy and networks are shared, not copied.
-            env: an env of the task, for the sensor shapes (batched or not).
+            policy: the policy; its networks and prior are shared, not copied.
+            env: an env of the task (batched or not); only its specs are read.
             seed: see :class:`DeployedBCF`.
             single_thread: see :class:`DeployedBCF`.
 
         Returns:
             The deployment object.
         """
-        shapes = _sensor_shapes(env)
         batch = len(env.batch_size)
-        shapes = {name: shape[batch:] for name, shape in shapes.items()}
-        return cls(agent.policy, shapes, seed=seed, single_thread=single_thread)
+        shapes = {name: shape[batch:] for name, shape in _sensor_shapes(env).items()}
+        return cls(policy, shapes, seed=seed, single_thread=single_thread)
+
+    @classmethod
+    def from_agent(cls, agent: Agent, env: Any, seed: int | None = 0, single_thread: bool = True) -> DeployedBCF:
+        """Wraps an agent built by :func:`~bcf_trl.agent.make_agent` (trained or not); see :meth:`from_policy`."""
+        return cls.from_policy(agent.policy, env, seed=seed, single_thread=single_thread)
 
     # ----------------------------------------------------------------- API
     @property
@@ -169,7 +174,7 @@ class DeployedBCF:
         Returns:
             ``(action, info)``: the action, float32 ``[act]``, finite, in [-1, 1];
             ``info`` with ``policy_loc``, ``policy_scale`` (the ensemble,
-            pre-squash), ``prior_loc``, ``prior_scale`` (the prior's action
+            pre-squash; NaN when its output is not finite), ``prior_loc``, ``prior_scale`` (the prior's action
             statistics), ``loc``, ``scale`` (the fused Gaussian, pre-squash),
             ``prior_share`` (the prior's share of the fused precision), each
             float32 ``[act]``; ``fallback`` (bool) and ``prior_info`` (the
@@ -207,7 +212,13 @@ class DeployedBCF:
         sensor_td = TensorDict({"sensors": {name: tensors[name] for name in self.required[1:]}}, batch_size=[])
         if self.seed is not None:
             self._generator.manual_seed(self.seed)
-        self._prior(sensor_td)
+        # The prior may be shared with a training run (from_agent): lend it this
+        # object's generator for the call only.
+        shared_generator, self._prior.generator = self._prior.generator, self._generator
+        try:
+            self._prior(sensor_td)
+        finally:
+            self._prior.generator = shared_generator
         prior_loc, prior_scale = sensor_td.get("prior_loc"), sensor_td.get("prior_scale")
         prior_u = prior_to_presquash(prior_loc, self._prior_space)
         if finite:
