@@ -37,7 +37,6 @@ and on the robot. ``seed=None`` draws fresh noise at every call.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -45,16 +44,15 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torch import nn
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.config import validate_task
 from bcf_trl.envs import make_env
 from bcf_trl.exceptions import CheckpointError, ConfigError
-from bcf_trl.fusion import fuse_gaussians, mixture_moments, prior_to_presquash
 from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
-from bcf_trl.priors.base import ControlPrior, split_controller_output
+from bcf_trl.priors.base import ControlPrior
 
 OBSERVATION = "observation"
 
@@ -99,9 +97,7 @@ class DeployedBCF:
             raise ConfigError("sensor_shapes: must include 'observation'")
         prior: ControlPrior = policy.prior
         self._prior = prior
-        self._actor_network: nn.Module = policy.ensemble_actor.actor_network
-        self._members = policy.ensemble_actor.expand.members
-        self._prior_space = policy.prior_space
+        self._policy = policy
         self._shapes = {name: tuple(shape) for name, shape in sensor_shapes.items()}
         # The controller's keys are ("sensors", name); it reads exactly these.
         self.required = [OBSERVATION] + [key[-1] if isinstance(key, tuple) else key for key in prior.in_keys]
@@ -200,60 +196,50 @@ class DeployedBCF:
 
     # ----------------------------------------------------------- internals
     def _act(self, tensors: dict[str, torch.Tensor], mode: str) -> tuple[np.ndarray, dict[str, Any]]:
-        obs = tensors[OBSERVATION]
-        # Ensemble: the same network the loss trains, all members in one pass.
-        member_loc, member_scale = self._actor_network(obs.expand(self._members, *obs.shape))
-        # One reduction checks every member: the sum is non-finite if any loc is
-        # non-finite or any scale is non-finite or <= 0 (log gives nan / -inf).
-        finite = math.isfinite(float(member_loc.sum() + member_scale.log().sum()))
-        if finite:
-            policy_loc, policy_scale = mixture_moments(member_loc, member_scale, dim=0)
-        # Prior: the Monte-Carlo ControlPrior itself, so its noise model is the trained one.
-        sensor_td = TensorDict({"sensors": {name: tensors[name] for name in self.required[1:]}}, batch_size=[])
+        sensors = {name: tensors[name] for name in self.required[1:]}
+        td = TensorDict({OBSERVATION: tensors[OBSERVATION], "sensors": sensors}, batch_size=[])
         if self.seed is not None:
             self._generator.manual_seed(self.seed)
-        # The prior may be shared with a training run (from_agent): lend it this
-        # object's generator for the call only.
+        # The policy may be shared with a training run (from_agent): lend its
+        # prior this object's generator, and the BCF mode, for the call only.
         shared_generator, self._prior.generator = self._prior.generator, self._generator
+        shared_mode, self._policy.mode = self._policy.mode, "bcf"
         try:
-            self._prior(sensor_td)
+            # One BCF pass computes every Gaussian reported in info.
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                self._policy(td)
         finally:
             self._prior.generator = shared_generator
-        prior_loc, prior_scale = sensor_td.get("prior_loc"), sensor_td.get("prior_scale")
-        prior_u = prior_to_presquash(prior_loc, self._prior_space)
-        if finite:
-            loc, scale = fuse_gaussians(torch.stack([policy_loc, prior_u]), torch.stack([policy_scale, prior_scale]))
-            share = (scale / prior_scale).pow(2)
+            self._policy.mode = shared_mode
+        fallback = bool(td.get("fallback").any())
+        if mode == "bcf":
+            action = td.get("action")
+        elif mode == "policy":
+            # The policy's own mean, or the prior's where the ensemble broke (as BCFPolicy does).
+            action = torch.tanh(td.get("loc")) if fallback else torch.tanh(td.get("policy_loc"))
         else:
-            # A broken ensemble leaves the prior alone in charge (and is reported).
-            policy_loc = policy_scale = torch.full_like(prior_loc, float("nan"))
-            loc, scale, share = prior_u, prior_scale, torch.ones_like(prior_loc)
-        if mode == "prior":
-            action, _ = split_controller_output(self._prior.controller(sensor_td.select(*self._prior.in_keys)))
-            fallback = False
-        else:
-            chosen = loc if mode == "bcf" else (policy_loc if finite else prior_u)
-            action = torch.tanh(chosen)
-            fallback = not finite
+            action = self._prior.deterministic_action(td)
         if not bool(torch.isfinite(action).all()):
-            # Only the controller itself can produce this; the zero command is the safe stop.
+            # Only a broken controller gets here; the zero command is the safe stop.
             action = torch.zeros_like(action)
             fallback = True
+        finite_policy = bool(td.get("policy_finite").all())
+        nan = torch.full_like(td.get("prior_loc"), float("nan"))
         prior_info = {}
-        if "prior_info" in sensor_td.keys():
-            prior_info = {name: value.numpy() for name, value in sensor_td.get("prior_info").items()}
+        if "prior_info" in td.keys():
+            prior_info = {name: value.numpy() for name, value in td.get("prior_info").items()}
         info = {
-            "policy_loc": policy_loc.numpy(),
-            "policy_scale": policy_scale.numpy(),
-            "prior_loc": prior_loc.numpy(),
-            "prior_scale": prior_scale.numpy(),
-            "loc": loc.numpy(),
-            "scale": scale.numpy(),
-            "prior_share": share.numpy(),
+            "policy_loc": (td.get("policy_loc") if finite_policy else nan).numpy(),
+            "policy_scale": (td.get("policy_scale") if finite_policy else nan).numpy(),
+            "prior_loc": td.get("prior_loc").numpy(),
+            "prior_scale": td.get("prior_scale").numpy(),
+            "loc": td.get("loc").numpy(),
+            "scale": td.get("scale").numpy(),
+            "prior_share": td.get("prior_share").numpy(),
             "fallback": fallback,
             "prior_info": prior_info,
         }
-        return action.clamp(-1.0, 1.0).numpy(), info
+        return action.numpy(), info
 
 
 def load(

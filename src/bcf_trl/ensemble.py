@@ -185,13 +185,13 @@ class EnsembleActor(TensorDictModuleBase):
     def __init__(self, actor_network: nn.Module, members: int, observation_key: str = "observation") -> None:
         super().__init__()
         self.actor_network = actor_network
-        self.expand = MemberExpand(members)
+        self.members = members
         self.in_keys = [observation_key]
         self.out_keys = ["ensemble_loc", "ensemble_scale", "policy_loc", "policy_scale"]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.in_keys[0])
-        loc, scale = self.actor_network(self.expand(obs))
+        loc, scale = self.actor_network(obs.unsqueeze(0).expand(self.members, *obs.shape))
         loc, scale = loc.movedim(0, -2), scale.movedim(0, -2)
         tensordict.set("ensemble_loc", loc)
         tensordict.set("ensemble_scale", scale)

@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from typing import Protocol, Union, runtime_checkable
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
@@ -123,12 +123,17 @@ class ControlPrior(TensorDictModuleBase):
         return dict(self._sigma_model)
 
     def _tiled_noisy_sensors(self, tensordict: TensorDictBase) -> TensorDictBase:
-        sensors = tensordict.select(*self.in_keys)
-        tiled = sensors.expand(self.num_samples, *sensors.batch_size).clone()
-        for key, sigma in self._sigma_model.items():
-            clean = tiled.get(key)
-            noise = torch.randn(clean.shape, generator=self.generator, dtype=clean.dtype, device=clean.device)
-            tiled.set(key, clean + noise * sigma.to(clean))
+        batch = tensordict.batch_size
+        tiled = TensorDict(batch_size=[self.num_samples, *batch], device=tensordict.device)
+        for key in self.in_keys:
+            clean = tensordict.get(key)
+            sigma = self._sigma_model.get(key)
+            if sigma is None:
+                # A read-only broadcast view: controllers must not write to their inputs.
+                tiled.set(key, clean.expand(self.num_samples, *clean.shape))
+            else:
+                noise = torch.randn((self.num_samples, *clean.shape), generator=self.generator, dtype=clean.dtype, device=clean.device)
+                tiled.set(key, clean + noise * sigma.to(clean))
         return tiled
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
