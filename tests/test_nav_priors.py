@@ -18,8 +18,10 @@ from bcf_trl.priors.navigation import APFController, PController, RandomControll
 BEAMS = 60
 
 
-def sensors(laser: torch.Tensor, goal: torch.Tensor) -> TensorDict:
-    return TensorDict({"sensors": {"laser": laser, "goal_polar": goal}}, batch_size=laser.shape[:-1])
+def sensors(laser: torch.Tensor, goal: torch.Tensor, prev_action: torch.Tensor | None = None) -> TensorDict:
+    batch = laser.shape[:-1]
+    prev_action = torch.zeros(*batch, 2) if prev_action is None else prev_action.expand(*batch, 2)
+    return TensorDict({"sensors": {"laser": laser, "goal_polar": goal, "prev_action": prev_action}}, batch_size=batch)
 
 
 def apf() -> APFController:
@@ -31,7 +33,7 @@ def random_sensors(*batch: int, seed: int = 0) -> TensorDict:
     laser = torch.rand(*batch, BEAMS, generator=g) * 1.5
     laser[..., ::7] = 0.0  # degenerate readings must not produce NaN
     goal = torch.stack([torch.rand(*batch, generator=g) * 10, (torch.rand(*batch, generator=g) * 2 - 1) * math.pi], -1)
-    return sensors(laser, goal)
+    return sensors(laser, goal, torch.rand(*batch, 2, generator=g) * 2 - 1)
 
 
 @pytest.mark.parametrize("controller", [apf(), PController()])
@@ -61,6 +63,22 @@ def test_apf_stops_and_turns_when_blocked_ahead() -> None:
     action = controller(sensors(laser[None], torch.tensor([[5.0, 0.0]])))[0]
     assert action[0] == 0.0  # no forward motion into the wall
     assert action[1].abs() > 0.5
+
+
+def test_apf_turn_in_place_keeps_the_previous_turn_direction() -> None:
+    """A wall dead ahead, the goal straight behind it: nothing but the previous turn breaks the tie."""
+    controller = apf()
+    angles = torch.linspace(-math.pi / 2, math.pi / 2, BEAMS)
+    laser = (0.4 / angles.cos().clamp_min(1e-3)).clamp(max=1.5).expand(2, BEAMS)
+    goal = torch.tensor([[5.0, 0.0], [5.0, 0.0]])
+    action = controller(sensors(laser, goal, torch.tensor([[0.0, 1.0], [0.0, -1.0]])))
+    assert action[0, 1] > 0.5 and action[1, 1] < -0.5
+    # The goal behind the robot: the turn under way goes on instead of flipping at +-pi.
+    free = torch.full((2, BEAMS), 1.5)
+    behind = torch.tensor([[5.0, math.pi - 0.05], [5.0, math.pi - 0.05]])
+    action = controller(sensors(free, behind, torch.tensor([[0.0, -1.0], [0.0, 0.0]])))
+    assert action[0, 1] == -1.0 and action[1, 1] == 1.0
+    assert (action[:, 0] == 0.0).all()
 
 
 def test_apf_obstacle_on_the_left_turns_right() -> None:
@@ -137,3 +155,4 @@ def test_apf_solves_the_training_arenas() -> None:
     metrics = run_prior("apf", None, episodes=50)
     assert metrics["collision"].mean() == 0.0
     assert metrics["success"].mean() >= 0.9
+    assert metrics["spl"].mean() < 0.95  # reactive: it gets there on detours, the gap a learner can close

@@ -14,5 +14,5 @@ laser_range: 1.5
 laser_noise: 0.01           # m, Gaussian
 laser_bins: 15
 laser_height: 0.15
-max_substep_travel: 0.008   # m per physics substep: bounds collision depth below 1 cm
+max_substep_travel: 0.008   # m moved past the sensed clearance before it is sensed again: bounds collision depth below 1 cm
 grid_resolution: 0.1        # m, A* grid of the SPL metric

@@ -13,3 +13,8 @@ options:
   slow_distance: 0.6
   goal_slow_radius: 0.8
   blocked_margin: 0.15
+  follow_weight: 1.0
+  wall_side_weight: 2.0
+  goal_side_weight: 0.5
+  open_side_weight: 0.3
+  hysteresis: 0.3       # weight of the previous turn (sensors.prev_action) in the side vote

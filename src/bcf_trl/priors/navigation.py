@@ -10,6 +10,7 @@ without Python loops.
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 from typing import Any
 
 import torch
@@ -38,33 +39,38 @@ def _wrap(angle: torch.Tensor) -> torch.Tensor:
 class APFController:
     """Reactive artificial potential field on a laser scan, with a scripted escape.
 
-    The attractive force is a unit vector toward the goal bearing scaled by
-    ``attractive_gain``. Each beam hit within ``influence`` metres of the robot's
-    surface (the hit dilated by the robot radius) pushes away with magnitude
-    ``repulsive_gain * (1/d - 1/influence) / d**2`` (Khatib's field), averaged
-    over the scan. The summed force's direction is the desired heading; angular
-    velocity is proportional to the heading error, linear velocity falls with
-    the heading error, with the free distance along the robot's swept corridor
-    and near the goal.
+    Each beam hit within ``influence`` metres of the robot's surface (the hit
+    dilated by the robot radius) pushes away with Khatib's magnitude
+    ``(1/d - 1/influence) / d**2``, averaged over the scan: the repulsion R. Its
+    direction n is the obstacle normal and ``near = |R| / (|R| + attractive_gain)``
+    how close obstacles are. The attraction is the unit vector g to the goal.
+    Near obstacles the field is modulated instead of simply summed: g loses
+    ``repulsive_gain * near`` of its component into the obstacles and
+    ``follow_weight * near`` of its pull, and a vortex term, n turned by 90
+    degrees toward a side and weighted by ``vortex_gain * near``, takes over, so
+    the robot slides along obstacles rather than stalling in the minimum where
+    attraction and repulsion cancel. The force's direction is the desired
+    heading; angular velocity is proportional to the heading error, linear
+    velocity falls with the heading error, with the free length of the corridor
+    the disc sweeps ahead (a speed limit near obstacles) and near the goal.
 
-    Local minima, where attraction and repulsion cancel in front of an
-    obstacle, are left by a vortex term (the repulsion rotated by 90 degrees,
-    weighted by ``vortex_gain``) and by a scripted rule: when the corridor ahead
-    is blocked, the robot turns in place. Both turn to one side, chosen from the
-    goal's side of the obstacle, the more open half of the scan and the turn the
-    robot is already making (``("sensors", "prev_action")``, the command it
-    executed last): the last term is a hysteresis that keeps the robot sliding
-    along an obstacle the way it started (a bug-style boundary following)
-    instead of chattering between both sides, and keeps a turn in place going
-    the same way once the desired heading is behind. The controller holds no
-    state of its own; it never plans, so it still oscillates between obstacles
-    and takes detours that a planner would not.
+    The side (left or right) is a vote of: the side the obstacle is on (keep it
+    there: a bug-style boundary following, ``wall_side_weight``), the goal's side
+    of the obstacle, the more open half of the scan, and the turn the robot is
+    already making, read from ``("sensors", "prev_action")`` (the command it
+    executed last; ``hysteresis``). A scripted safety rule turns the robot in
+    place toward that side when the corridor ahead is blocked, and a turn in
+    place toward a heading behind the robot keeps the direction already under
+    way instead of flipping as the heading wraps at +-pi. The controller holds no
+    state of its own and never plans, so it oscillates in front of obstacles,
+    follows walls the long way round and takes detours that a planner would not.
 
     Args:
         beam_angles: [B] beam angles in the robot frame (radians).
         robot_radius: robot disc radius in metres.
-        attractive_gain: weight of the goal attraction.
-        repulsive_gain: weight of the obstacle repulsion.
+        laser_range: maximum laser range in metres (normalises the openness vote).
+        attractive_gain: repulsion magnitude at which ``near`` reaches 1/2.
+        repulsive_gain: share of the attraction's component into obstacles removed when near.
         influence: distance from the robot's surface beyond which hits are ignored (m).
         vortex_gain: weight of the tangential (wall-sliding) term.
         heading_gain: angular command per radian of heading error.
@@ -74,10 +80,11 @@ class APFController:
         goal_slow_radius: distance to the goal (m) below which it slows down.
         blocked_margin: the way ahead counts as blocked below ``stop_distance + blocked_margin``;
             the robot then turns toward the chosen side (heading error of 90 degrees).
-        goal_side_weight: weight of the goal's side of the obstacle in the side choice.
-        open_side_weight: weight of the more open half of the scan in the side choice.
-        hysteresis: weight of the previous turn in the side choice; it also keeps a
-            turn in place going while the previous angular command exceeds 0.5.
+        follow_weight: share of the attraction's pull given up when near an obstacle.
+        wall_side_weight: weight of the obstacle's side in the side vote.
+        goal_side_weight: weight of the goal's side of the obstacle in the side vote.
+        open_side_weight: weight of the more open half of the scan in the side vote.
+        hysteresis: weight of the previous turn in the side vote.
     """
 
     action_dim = 2
@@ -86,6 +93,7 @@ class APFController:
         self,
         beam_angles: torch.Tensor,
         robot_radius: float = 0.3,
+        laser_range: float = 1.5,
         attractive_gain: float = 1.0,
         repulsive_gain: float = 0.5,
         influence: float = 1.0,
@@ -96,6 +104,7 @@ class APFController:
         slow_distance: float = 0.6,
         goal_slow_radius: float = 0.8,
         blocked_margin: float = 0.15,
+        follow_weight: float = 1.0,
         wall_side_weight: float = 2.0,
         goal_side_weight: float = 0.5,
         open_side_weight: float = 0.3,
@@ -109,6 +118,7 @@ class APFController:
         self.cos = torch.cos(angles)
         self.sin = torch.sin(angles)
         self.robot_radius = _gain("robot_radius", robot_radius)
+        self.laser_range = _gain("laser_range", laser_range)
         self.attractive_gain = _gain("attractive_gain", attractive_gain)
         self.repulsive_gain = _gain("repulsive_gain", repulsive_gain, allow_zero=True)
         self.influence = _gain("influence", influence)
@@ -119,6 +129,7 @@ class APFController:
         self.slow_distance = _gain("slow_distance", slow_distance)
         self.goal_slow_radius = _gain("goal_slow_radius", goal_slow_radius)
         self.blocked_margin = _gain("blocked_margin", blocked_margin, allow_zero=True)
+        self.follow_weight = _gain("follow_weight", follow_weight, allow_zero=True)
         self.wall_side_weight = _gain("wall_side_weight", wall_side_weight, allow_zero=True)
         self.goal_side_weight = _gain("goal_side_weight", goal_side_weight, allow_zero=True)
         self.open_side_weight = _gain("open_side_weight", open_side_weight, allow_zero=True)
@@ -128,7 +139,9 @@ class APFController:
         # repulsion = push @ _rep (mean over beams of -push * direction, times the gain);
         # openness = laser @ _open (left half minus right half, mean range).
         self._rep = torch.stack([self.cos, self.sin], -1) * (-1.0 / beams)
-        self._open = (torch.sign(self.sin) / beams).unsqueeze(-1)
+        self._open = (torch.sign(self.sin) * (self.open_side_weight / (beams * self.laser_range))).unsqueeze(-1)
+        self._rot = torch.tensor([[0.0, -1.0], [1.0, 0.0]])
+        self._phase = torch.tensor([0.0, math.pi / 2])
         # A beam lies in the swept corridor (half width radius + 5 cm) while its range is
         # below half_width / |sin|; beams pointing sideways (cos < 0.05) never do.
         half_width = self.robot_radius + 0.05
@@ -136,15 +149,30 @@ class APFController:
         self._corridor_limit = torch.where(self.cos > 0.05, limit, torch.zeros_like(limit))
         self._cache: dict = {}
 
-    @staticmethod
-    def _max_range(laser: torch.Tensor) -> float:
-        return 1.5
-
-    def _constants(self, like: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def _constants(self, like: torch.Tensor) -> SimpleNamespace:
+        # Every operand as a tensor of the input's dtype and device: a Python float in a
+        # binary op costs a dtype conversion per call on CPU, as much as the op itself.
         key = (like.dtype, like.device)
         consts = self._cache.get(key)
         if consts is None:
-            consts = tuple(t.to(like) for t in (self._rep, self._open, self._corridor_limit, self.cos))
+            scalars = {
+                "radius": self.robot_radius, "min_clearance": 0.02, "inv_influence": 1.0 / self.influence,
+                "eps": 1e-6, "attraction": self.attractive_gain, "goal_side": self.goal_side_weight,
+                "zero": 0.0, "one": 1.0, "into": -self.repulsive_gain, "far": 1e3,
+                "blocked": self.stop_distance + self.blocked_margin, "quarter_turn": math.pi / 2,
+                "heading_gain": self.heading_gain, "half": 0.5, "linear_gain": self.linear_gain,
+                "stop": self.stop_distance, "inv_slow": 1.0 / self.slow_distance,
+                "inv_goal_slow": 1.0 / self.goal_slow_radius, "vortex_left": self.vortex_gain,
+                "vortex_right": -self.vortex_gain, "turn_left": math.pi / 2, "turn_right": -math.pi / 2,
+            }  # fmt: skip
+            tensors = {
+                "rep": self._rep, "open": self._open, "corridor": self._corridor_limit, "cos": self.cos,
+                "rot": self._rot, "phase": self._phase,
+            }  # fmt: skip
+            consts = SimpleNamespace(
+                **{k: torch.tensor(v, dtype=like.dtype, device=like.device) for k, v in scalars.items()},
+                **{k: v.to(like) for k, v in tensors.items()},
+            )
             self._cache[key] = consts
         return consts
 
@@ -156,56 +184,53 @@ class APFController:
             env: a :class:`~bcf_trl.envs.navigation.NavigationEnv`.
             **options: the gains of :class:`APFController`.
         """
-        return cls(torch.as_tensor(env.beam_angles), robot_radius=env.robot_radius, **options)
+        return cls(
+            torch.as_tensor(env.beam_angles), robot_radius=env.robot_radius, laser_range=env.laser_range, **options
+        )
 
     def __call__(self, sensors: TensorDictBase) -> torch.Tensor:
-        laser = sensors.get(LASER_KEY)
-        goal = sensors.get(GOAL_KEY)
-        prev_turn = sensors.get(PREV_ACTION_KEY)[..., 1]
-        rep_dirs, open_dirs, corridor_limit, cos = self._constants(laser)
+        group = sensors.get("sensors")
+        laser, goal = group.get("laser"), group.get("goal_polar")
+        prev_turn = group.get("prev_action")[..., 1:]
+        k = self._constants(laser)
         # Khatib's field on the clearance of each hit from the robot's surface; a
         # clearance beyond the influence gives a negative (1/d - 1/influence), cut at 0.
-        inv = (laser - self.robot_radius).clamp_min(0.02).reciprocal()
-        push = (inv - 1.0 / self.influence).clamp_min(0.0) * inv * inv
-        rep = push @ rep_dirs
-        rep_x, rep_y = rep[..., 0], rep[..., 1]
-        magnitude = rep.norm(dim=-1)
-        # Unit normal away from the obstacles, and the proximity weight in [0, 1).
-        inv_mag = 1.0 / (magnitude + 1e-6)
-        n_x, n_y = rep_x * inv_mag, rep_y * inv_mag
-        near = magnitude / (magnitude + self.attractive_gain)
-        bearing = goal[..., 1]
-        goal_x = torch.cos(bearing)
-        goal_y = torch.sin(bearing)
-        # Side (+1 left, -1 right): the goal's side of the obstacle (sine of the angle from
-        # the obstacle's direction, -n, to the goal), the more open half, the current turn.
-        goal_side = n_y * goal_x - n_x * goal_y
-        openness = (laser @ open_dirs).squeeze(-1) * (1.0 / self._max_range(laser))
-        score = (self.wall_side_weight * near * n_y + self.goal_side_weight * goal_side
-                 + self.open_side_weight * openness + self.hysteresis * prev_turn)
-        side = (score >= 0).to(laser) * 2.0 - 1.0
-        # The attraction loses its component into the obstacles (plus a push out) as the
-        # robot gets near, and gains a tangential one toward the side: it slides along.
-        into = (goal_x * n_x + goal_y * n_y).clamp_max(0.0) * (near * -self.repulsive_gain)
-        tangent = near * self.vortex_gain * side
-        force_x = goal_x + into * n_x + tangent * n_y
-        force_y = goal_y + into * n_y - tangent * n_x
-        heading = torch.atan2(force_y, force_x)
+        inv = torch.sub(laser, k.radius).clamp_min_(0.02).reciprocal_()
+        push = torch.sub(inv, k.inv_influence).clamp_min_(0.0).mul_(inv).mul_(inv)
+        rep = push @ k.rep  # [..., 2], mean over beams of -push * beam direction
+        magnitude = rep.norm(dim=-1, keepdim=True)
+        normal = rep / (magnitude + k.eps)  # unit, away from the obstacles
+        tangent = normal @ k.rot  # the normal turned by -90 degrees: along the obstacle, leftward
+        near = magnitude / (magnitude + k.attraction)  # proximity weight in [0, 1)
+        toward = torch.cos(goal[..., 1:] - k.phase)  # unit vector to the goal (cos, sin of the bearing)
+        # Side (+1 left, -1 right): where the obstacle is (keep it on the side it is on:
+        # boundary following), the goal's side of it, the more open half, the current turn.
+        score = (toward * tangent).sum(-1, keepdim=True).mul_(k.goal_side)
+        score.addcmul_(near, tangent[..., :1], value=self.wall_side_weight)
+        score.add_(laser @ k.open).add_(prev_turn, alpha=self.hysteresis)
+        left = score >= k.zero
+        side = torch.where(left, k.vortex_left, k.vortex_right)
+        # Near obstacles the attraction loses its component into them and some of its
+        # pull, and a tangential term toward the side takes over: the robot slides along.
+        into = (toward * normal).sum(-1, keepdim=True).clamp_max_(0.0).mul_(near).mul_(k.into)
+        pull = torch.sub(k.one, near, alpha=self.follow_weight)
+        force = (toward + into * normal).mul_(pull).addcmul_(near * side, tangent)
+        heading = torch.atan2(force[..., 1:], force[..., :1])
         # Free length of the corridor the disc sweeps when driving straight ahead.
-        free = (laser * cos + (laser >= corridor_limit) * 1e3).amin(-1) - self.robot_radius
+        free = torch.where(laser < k.corridor, laser * k.cos, k.far).amin(-1, keepdim=True).sub_(k.radius)
         # Scripted escape: when the way ahead is blocked, turn in place toward the side.
-        blocked = (free < self.stop_distance + self.blocked_margin) & (heading.abs() < math.pi / 2)
-        heading = torch.where(blocked, side * (math.pi / 2), heading)
-        # A heading behind the robot is reached by turning on the spot: keep the turn
-        # already under way rather than flip sides as the heading wraps at +-pi.
-        flip = (heading.abs() > math.pi / 2) & (heading * prev_turn < 0) & (prev_turn.abs() > 0.5)
-        heading = heading + flip * torch.sign(prev_turn) * (2 * math.pi)
-        angular = (self.heading_gain * heading).clamp(-1.0, 1.0)
-        clear_scale = ((free - self.stop_distance) * (1.0 / self.slow_distance)).clamp(0.0, 1.0)
-        goal_scale = (goal[..., 0] * (1.0 / self.goal_slow_radius)).clamp(0.25, 1.0)
-        linear = (self.linear_gain * torch.cos(heading).clamp_min(0.0) * clear_scale * goal_scale).clamp_max(1.0)
-        action = torch.stack([linear, angular], dim=-1)
-        return torch.nan_to_num(action, nan=0.0)
+        behind = heading.abs() > k.quarter_turn
+        blocked = (free < k.blocked) & ~behind
+        heading = torch.where(blocked, torch.where(left, k.turn_left, k.turn_right), heading)
+        angular = (heading * k.heading_gain).clamp_(-1.0, 1.0)
+        # A heading behind is reached by turning on the spot: keep a turn under way
+        # rather than flip sides as the heading wraps at +-pi.
+        keep = behind & (prev_turn.abs() > k.half)
+        angular = torch.where(keep, prev_turn.sign(), angular)
+        linear = torch.cos(heading).clamp_min_(0.0).mul_(k.linear_gain)
+        linear.mul_(free.sub_(k.stop).mul_(k.inv_slow).clamp_(0.0, 1.0))
+        linear.mul_((goal[..., :1] * k.inv_goal_slow).clamp_(0.25, 1.0)).clamp_max_(1.0)
+        return torch.cat([linear, angular], dim=-1).nan_to_num_(nan=0.0)
 
 
 class PController:
