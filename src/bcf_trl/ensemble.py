@@ -101,17 +101,6 @@ class RandomizedPriorMLP(nn.Module):
         return self.trainable(*inputs) + self.prior_scale * prior_out
 
 
-class MemberExpand(nn.Module):
-    """Broadcasts ``[*batch, F]`` inputs to every member: ``[M, *batch, F]``."""
-
-    def __init__(self, members: int) -> None:
-        super().__init__()
-        self.members = members
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x.unsqueeze(0).expand(self.members, *x.shape)
-
-
 def make_actor_network(
     members: int,
     obs_dim: int,
