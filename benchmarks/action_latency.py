@@ -77,7 +77,9 @@ def main() -> None:
     parser.add_argument("--members", type=int, default=10)
     parser.add_argument("--samples", type=int, default=32)
     parser.add_argument("--repeats", type=int, default=300)
+    parser.add_argument("--threads", type=int, default=1, help="intra-op threads (1, as in training and deploy: one observation is too small to split)")
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     m, n = args.members, args.samples
     actor_network = make_actor_network(m, 19, 2, (256, 256))

@@ -101,7 +101,17 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--compile", action="store_true", help="torch.compile the vectorised loss")
+    parser.add_argument("--threads", type=int, nargs="+", default=[torch.get_num_threads(), 1], help="intra-op thread counts to compare; the first is the headline")
     args = parser.parse_args()
+    runs = [measure(args, threads) for threads in dict.fromkeys(args.threads)]
+    result = dict(runs[0])
+    result["by_threads"] = {str(r["threads"]): {k: r[k] for k in ("loop_ms", "vectorised_ms", "speedup", "roofline_ms")} for r in runs}
+    print(json.dumps(result))
+
+
+def measure(args: argparse.Namespace, threads: int) -> dict:
+    """Loop vs vectorised update times with ``threads`` intra-op threads."""
+    torch.set_num_threads(threads)
     torch.manual_seed(0)
     spec = Bounded(-1.0, 1.0, (args.act,))
     m, b = args.members, args.batch
@@ -134,7 +144,7 @@ def main() -> None:
         vectorised_update()
     flops = counter.flops
     rate = bmm_gflops(m, b, args.hidden[0], repeats=50)
-    result = {
+    return {
         "members": m,
         "batch": b,
         "obs": args.obs,
@@ -150,7 +160,6 @@ def main() -> None:
         "bmm_gflops_per_s": rate,
         "roofline_ms": flops / (rate * 1e9) * 1e3,
     }
-    print(json.dumps(result))
 
 
 if __name__ == "__main__":

@@ -8,6 +8,9 @@ defaults:
   - _self_
 
 seed: 0
+threads: 1                 # torch intra-op threads: the kernels are small (B = 100, 256 wide), and on a
+                           # shared or busy machine a 2-thread parallel region stalls on a descheduled
+                           # thread (benchmarks/ensemble_update.py: 8x slower under load)
 resume: false              # continue from <run dir>/checkpoint.pt
 progress: true             # tqdm bar
 plot: true                 # deployment figures of the final evaluation in the run folder

@@ -93,6 +93,7 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     if _get(cfg, "algo.name") == "prior":
         raise ConfigError("algo.name: 'prior' has nothing to train; use recipes/evaluate.py algo=prior")
     _integer(cfg, "seed", 0)
+    _integer(cfg, "threads", 1)
     batch = _integer(cfg, "optim.batch_size", 1)
     _number(cfg, "optim.utd", 0.0)
     _number(cfg, "optim.lr", 0.0)

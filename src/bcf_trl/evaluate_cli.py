@@ -7,6 +7,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from bcf_trl.agent import make_agent
 from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.config import DEPLOY_MODES, validate_task
@@ -36,6 +38,7 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
         raise ConfigError(f"episodes: must be an integer >= 1, got {episodes!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed: must be an integer >= 0, got {seed!r}")
+    torch.set_num_threads(int(cfg.get("threads", 1)))
     agent_cfg, state = _eval_config(cfg)
     modes = cfg.get("modes") or (["prior"] if state is None else ["prior", "policy", "bcf"])
     for mode in modes:

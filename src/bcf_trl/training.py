@@ -122,6 +122,7 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
         self.seed = int(cfg["seed"])
+        torch.set_num_threads(int(cfg["threads"]))
         seed_everything(self.seed)
         collector_cfg = cfg["collector"]
         self.train_env = make_task_env(cfg, collector_cfg["env_batch"])
