@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import compose_config
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -21,40 +22,33 @@ from bcf_trl.priors import ControlPrior, make_controller
 from bcf_trl.training import Trainer, make_task_env
 
 
-def tiny_config(env: dict, prior: dict, sigma_model) -> dict:
-    """A complete run configuration, small enough to train in seconds."""
-    return {
-        "env": env,
-        "algo": {"name": "bcf"},
-        "prior": prior,
-        "seed": 0,
-        "resume": False,
-        "progress": False,
-        "members": 3,
-        "sigma_d": 0.5,
-        "sigma_model": sigma_model,
-        "mc_samples": 8,
-        "prior_space": "atanh",
-        "network": {"actor_hidden": [32, 32], "critic_hidden": [32, 32], "prior_fn_scale": None},
-        "optim": {
-            "batch_size": 16,
-            "utd": 0.5,
-            "lr": 1e-3,
-            "gamma": 0.99,
-            "polyak": 0.995,
-            "alpha_init": 1.0,
-            "warmup_frames": 50,
-            "loss_function": "l2",
-        },
-        "buffer": {"size": 1000, "memmap": False},
-        "collector": {"total_frames": 150, "frames_per_batch": 50, "env_batch": 1, "workers": 1},
-        "eval": {"every_frames": 1000, "episodes": 1, "seed": 1, "modes": ["bcf"]},
-        "checkpoint_every": 1000,
-        "logger": {"backend": "none", "every_frames": 50, "experiment": None},
-    }
+def tiny_config(*overrides: str) -> dict:
+    """The recipe's configuration, small enough to train in seconds."""
+    return compose_config(
+        "members=3",
+        "mc_samples=8",
+        "network.actor_hidden=[32,32]",
+        "network.critic_hidden=[32,32]",
+        "optim.batch_size=16",
+        "optim.utd=0.5",
+        "optim.warmup_frames=50",
+        "buffer.size=1000",
+        "collector.total_frames=150",
+        "collector.frames_per_batch=50",
+        "eval.every_frames=1000",
+        "eval.episodes=1",
+        "eval.seed=1",
+        "eval.modes=[bcf]",
+        "checkpoint_every=1000",
+        "logger.backend=none",
+        "logger.every_frames=50",
+        "progress=false",
+        "plot=false",
+        *overrides,
+    )
 
 
-NAV_CONFIG = tiny_config({"name": "nav", "max_episode_steps": 20}, {"name": "apf", "options": {}}, {"laser": 0.05})
+NAV_CONFIG = tiny_config("env=nav", "env.max_episode_steps=20", "prior=apf", "sigma_model={laser:0.05}")
 
 
 @pytest.fixture(scope="module")
@@ -245,7 +239,7 @@ def test_env_options_reach_the_controller(nav_checkpoint, reference):
 
 def test_panda_from_agent_matches_the_policy():
     """The Panda task: 20-D observation, joint sensors, and the IK prior's diagnostics."""
-    cfg = tiny_config({"name": "panda", "max_episode_steps": 5}, {"name": "rrmc", "options": {}}, 0.01)
+    cfg = tiny_config("env=panda", "env.max_episode_steps=5", "prior=rrmc", "sigma_model=0.01")
     cfg["mc_samples"] = 4
     torch.manual_seed(0)
     env = make_task_env(cfg, 1)
