@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
+from pathlib import Path
 
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from common import interleaved_medians
 
 from bcf_trl.agent import make_agent
 from bcf_trl.deploy import DeployedBCF
@@ -29,36 +32,14 @@ from bcf_trl.policies import DEPLOY_MODES
 from bcf_trl.training import make_task_env
 
 TARGET_HZ = 1000.0
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
 
 
 def nav_config(members: int, samples: int) -> dict:
-    """The parts of the run configuration that shape the deployed agent (recipe defaults)."""
-    return {
-        "env": {"name": "nav"},
-        "algo": {"name": "bcf"},
-        "prior": {"name": "apf", "options": {}},
-        "members": members,
-        "sigma_d": 0.5,
-        "sigma_model": {"laser": 0.05},
-        "mc_samples": samples,
-        "prior_space": "atanh",
-        "network": {"actor_hidden": [256, 256], "critic_hidden": [256, 256], "prior_fn_scale": None},
-        "optim": {"lr": 1e-3, "gamma": 0.99, "polyak": 0.995, "alpha_init": 1.0, "loss_function": "l2"},
-    }
-
-
-def timed_medians(calls: dict[str, callable], repeats: int, warmup: int) -> dict[str, float]:
-    """Median seconds per call of each candidate, timed in alternation (noise spreads evenly)."""
-    for fn in calls.values():
-        for _ in range(warmup):
-            fn()
-    samples: dict[str, list[float]] = {name: [] for name in calls}
-    for _ in range(repeats):
-        for name, fn in calls.items():
-            start = time.perf_counter()
-            fn()
-            samples[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in samples.items()}
+    """The recipe's default nav configuration with ``members`` and ``samples``."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["env=nav", f"members={members}", f"mc_samples={samples}"])
+    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def main() -> None:
@@ -120,7 +101,7 @@ def main() -> None:
             "control_prior": one_thread(prior_call),
         }
     )
-    medians = timed_medians(calls, repeats=args.repeats, warmup=50)
+    medians = interleaved_medians(calls, repeats=args.repeats, warmup=50)
     result = {
         "env": "nav",
         "members": args.members,

@@ -8,6 +8,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 import torch
+from conftest import compose_config
 from tensordict import TensorDict
 
 from bcf_trl.agent import make_agent
@@ -19,19 +20,8 @@ from bcf_trl.training import make_task_env
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def small_config(env: dict, prior: dict) -> dict:
-    return {
-        "env": env,
-        "algo": {"name": "bcf"},
-        "prior": prior,
-        "members": 3,
-        "sigma_d": 0.5,
-        "sigma_model": 0.02,
-        "mc_samples": 4,
-        "prior_space": "atanh",
-        "network": {"actor_hidden": [16, 16], "critic_hidden": [16, 16], "prior_fn_scale": None},
-        "optim": {"lr": 1e-3, "gamma": 0.99, "polyak": 0.995, "alpha_init": 1.0, "loss_function": "l2"},
-    }
+def small_config(*overrides: str) -> dict:
+    return compose_config("members=3", "mc_samples=4", "network.actor_hidden=[16,16]", "network.critic_hidden=[16,16]", *overrides)
 
 
 def rollouts_of(cfg: dict, episodes: int, modes=("prior", "policy", "bcf")):
@@ -53,14 +43,14 @@ def assert_pngs(paths, count):
 
 
 def test_nav_figures(tmp_path):
-    env, policy, rollouts = rollouts_of(small_config({"name": "nav", "max_episode_steps": 12}, {"name": "apf", "options": {}}), 4)
+    env, policy, rollouts = rollouts_of(small_config("env=nav", "env.max_episode_steps=12", "prior=apf"), 4)
     paths = plot_deployment(env, policy, rollouts, tmp_path)
     assert_pngs(paths, 3)  # the first three of four episodes
     assert [p.name for p in paths] == [f"deployment_nav_episode{i}.png" for i in range(3)]
 
 
 def test_panda_figures(tmp_path):
-    cfg = small_config({"name": "panda", "max_episode_steps": 8}, {"name": "mmc", "options": {}})
+    cfg = small_config("env=panda", "env.max_episode_steps=8", "prior=mmc")
     env, policy, rollouts = rollouts_of(cfg, 2)
     paths = plot_deployment(env, policy, rollouts, tmp_path)
     assert_pngs(paths, 2)
@@ -68,7 +58,7 @@ def test_panda_figures(tmp_path):
 
 
 def test_nav_needs_a_policy_rollout_and_a_known_env(tmp_path):
-    env, policy, rollouts = rollouts_of(small_config({"name": "nav", "max_episode_steps": 5}, {"name": "apf", "options": {}}), 1, ("prior",))
+    env, policy, rollouts = rollouts_of(small_config("env=nav", "env.max_episode_steps=5", "prior=apf"), 1, ("prior",))
     assert plot_deployment(env, policy, rollouts, tmp_path) == []
     env.env_name = "cartpole"
     with pytest.raises(ConfigError, match="env"):
