@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bcf_trl.fusion import FusionModule, fuse_gaussians, mixture_moments, prior_to_presquash
+from bcf_trl.fusion import FusionModule, fuse_gaussians, fuse_pair, mixture_moments, prior_to_presquash
 
 locs_st = st.floats(-50.0, 50.0, allow_nan=False)
 scales_st = st.floats(1e-3, 1e3, allow_nan=False)
@@ -161,3 +161,14 @@ def test_fusion_module_prior_space():
     assert prior_to_presquash(torch.tensor([1.0]), "atanh").isfinite().all()
     with pytest.raises(ValueError, match="prior_space"):
         FusionModule("tanh")
+
+
+@settings(max_examples=200, deadline=None)
+@given(locs_st, st.floats(-6.0, 6.0), locs_st, st.floats(-6.0, 6.0))
+def test_fuse_pair_fast_path_matches_the_closed_form(mu1, log_s1, mu2, log_s2):
+    s1, s2 = 10.0**log_s1, 10.0**log_s2
+    loc, scale, share = fuse_pair(*(torch.tensor([v], dtype=torch.float32) for v in (mu1, s1, mu2, s2)))
+    mu, sigma = closed_form_pair(mu1, s1, mu2, s2)
+    assert loc.item() == pytest.approx(mu, rel=1e-4, abs=1e-4 * (abs(mu1) + abs(mu2) + 1))
+    assert scale.item() == pytest.approx(sigma, rel=1e-4)
+    assert share.item() == pytest.approx(s1**2 / (s1**2 + s2**2), rel=1e-4, abs=1e-7)

@@ -76,6 +76,27 @@ def fuse_gaussians(
     return loc, scale
 
 
+def fuse_pair(
+    loc_a: torch.Tensor, scale_a: torch.Tensor, loc_b: torch.Tensor, scale_b: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The product of two Gaussians, unchecked: the policy's per-step fast path.
+
+    Same result as :func:`fuse_gaussians` on the stacked pair (for scales in
+    [1e-6, 1e6] the precisions stay within float32), without its input
+    checks or stacking; the caller guarantees positive, finite scales.
+
+    Returns:
+        ``(loc, scale, share_b)``, with ``share_b`` the second expert's fraction
+        of the fused precision.
+    """
+    precision_a = scale_a.square().reciprocal()
+    precision_b = scale_b.square().reciprocal()
+    variance = (precision_a + precision_b).reciprocal()
+    share_b = precision_b * variance
+    loc = loc_a + share_b * (loc_b - loc_a)
+    return loc, variance.sqrt(), share_b
+
+
 def mixture_moments(locs: torch.Tensor, scales: torch.Tensor, dim: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean and standard deviation of the uniform mixture of Gaussians.
 
@@ -135,10 +156,11 @@ class FusionModule(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
-        locs = torch.stack([tensordict.get("policy_loc"), prior_loc])
-        scales = torch.stack([tensordict.get("policy_scale"), tensordict.get("prior_scale")])
-        loc, scale = fuse_gaussians(locs, scales, dim=0)
+        # Both scales come from modules that keep them positive (softplus + floor, sigma_d floor).
+        loc, scale, prior_share = fuse_pair(
+            tensordict.get("policy_loc"), tensordict.get("policy_scale"), prior_loc, tensordict.get("prior_scale")
+        )
         tensordict.set("loc", loc)
         tensordict.set("scale", scale)
-        tensordict.set("prior_share", (scale / scales[1]).pow(2))
+        tensordict.set("prior_share", prior_share)
         return tensordict
