@@ -85,8 +85,10 @@ def test_training_leaves_the_run_folder(fixture, keys, request):
 @pytest.mark.parametrize("fixture, env_name, keys", [("nav_run", "nav", NAV_KEYS), ("panda_run", "panda", PANDA_KEYS)])
 def test_evaluate_checkpoint_prints_all_three_modes(fixture, env_name, keys, request, tmp_path):
     run_dir = request.getfixturevalue(fixture)
-    proc = run(EVALUATE, f"env={env_name}", f"checkpoint={run_dir / 'checkpoint.pt'}", "episodes=3", "seed=0", f"hydra.run.dir={tmp_path}")
+    proc = run(EVALUATE, f"env={env_name}", f"checkpoint={run_dir / 'checkpoint.pt'}", "episodes=3", "seed=0", "plot=true", f"hydra.run.dir={tmp_path}")
     result = last_json(proc.stdout)
+    figures = [Path(p) for p in result["figures"]]
+    assert len(figures) == 3 and all(p.parent == tmp_path and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures)
     assert result["env"] == env_name and set(result["modes"]) == {"prior", "policy", "bcf"}
     for summary in result["modes"].values():
         assert keys <= set(summary)
@@ -140,6 +142,33 @@ def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
     assert ref.keys() == res.keys()
     for key in ref:
         assert torch.equal(ref[key], res[key]), key
+
+
+def test_multiple_collector_workers(tmp_path):
+    proc = run(TRAIN, *TINY, "env=nav", "env.max_episode_steps=50", "collector.workers=2", "collector.total_frames=300", f"hydra.run.dir={tmp_path}")
+    assert last_json(proc.stdout)["frames"] == 300
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["buffer"]["rows"].batch_size[0] == 300
+
+
+def test_sigterm_writes_a_checkpoint_and_stops(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, str(TRAIN), *TINY, "env=nav", "collector.total_frames=100000", "checkpoint_every=100000", f"hydra.run.dir={tmp_path}"],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    metrics = tmp_path / "metrics.csv"
+    deadline = time.time() + 300
+    while (not metrics.exists() or len(metrics.read_text().splitlines()) < 4) and time.time() < deadline:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    stdout, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0
+    result = json.loads(stdout.strip().splitlines()[-1])
+    assert result["interrupted"] is True
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert 0 < state["frames"] < 100000 and state["frames"] == result["frames"]
 
 
 @pytest.mark.parametrize(

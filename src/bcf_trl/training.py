@@ -12,6 +12,7 @@ segment early, so it is not bit-identical to an uninterrupted run.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import random
@@ -153,7 +154,8 @@ class Trainer:
             auto_register_policy_transforms=False,
         )
         if workers > 1:
-            env_fns = [lambda: make_task_env(self.cfg, self.cfg["collector"]["env_batch"]) for _ in range(workers)]
+            # A partial of plain data: a closure over self would ship the whole trainer to each worker.
+            env_fns = [functools.partial(make_task_env, self.cfg, self.cfg["collector"]["env_batch"]) for _ in range(workers)]
             return MultiSyncCollector(env_fns, self.agent.policy, **common)
         return Collector(self.train_env, self.agent.policy, **common)
 
@@ -292,6 +294,9 @@ class Trainer:
                     count = int(update_credit)
                     update_credit -= count
                     losses = self._update(count) if count else {}
+                    if count and self.cfg["collector"]["workers"] > 1:
+                        # Worker processes act with their own copy of the policy.
+                        self.collector.update_policy_weights_()
                 if self.frames % cfg["logger"]["every_frames"] == 0:
                     row = {**self._flush_diagnostics(), **{f"loss/{k}": v for k, v in losses.items()}}
                     elapsed = time.perf_counter() - started
