@@ -24,10 +24,15 @@ def rollout_mode(env: EnvBase, policy: BCFPolicy, mode: str, seed: int) -> Tenso
     """One deterministic episode per world of ``env`` in deploy mode ``mode``."""
     previous = policy.mode
     policy.mode = mode
+    # The prior's Monte-Carlo noise draws from torch's global generator: seed a
+    # forked copy, so that an evaluation depends only on the weights and the
+    # seed, and leaves the training run's random stream untouched.
     try:
-        env.set_seed(seed)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return env.rollout(env.max_episode_steps, policy, break_when_any_done=False)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            env.set_seed(seed)
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                return env.rollout(env.max_episode_steps, policy, break_when_any_done=False)
     finally:
         policy.mode = previous
 
