@@ -145,7 +145,7 @@ class ControlPrior(TensorDictModuleBase):
         deviation = actions - anchor
         loc = anchor + deviation.mean(0)
         std = (actions - loc).pow(2).mean(0).sqrt()  # N^-1 normalisation, as in the paper
-        scale = torch.maximum(std, self.sigma_d.to(std).expand_as(std))
+        scale = torch.maximum(std, self.sigma_d.to(std))  # broadcasts a scalar or per-action floor
         tensordict.set("prior_loc", loc)
         tensordict.set("prior_scale", scale)
         for name, value in info.items():
