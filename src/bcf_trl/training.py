@@ -103,7 +103,7 @@ def restore_buffer(buffer: ReplayBuffer, saved: Mapping[str, Any]) -> None:
         return
     buffer.extend(saved["rows"])
     state = buffer.state_dict()
-    state.update({k: v for k, v in saved["state"].items()})
+    state.update(saved["state"])
     buffer.load_state_dict(state)
 
 
