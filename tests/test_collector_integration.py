@@ -2,7 +2,6 @@
 
 import torch
 from tensordict import TensorDict
-from torch import nn
 from torchrl.collectors import Collector  # TorchRL 0.15 name of SyncDataCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate, ValueEstimators

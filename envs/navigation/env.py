@@ -269,7 +269,7 @@ class NavigationEnv(EnvBase):
         self._record(i)
 
     def _outputs(self, reward: bool) -> TensorDictBase:
-        beams, bins = self.laser_beams, self.laser_bins
+        beams = self.laser_beams
         # Fresh buffers every call, split into entries: a rollout keeps every
         # step's tensors, so nothing may alias the state arrays updated in place.
         floats = np.empty((self._n, self._float_shape[-1]), dtype=np.float32)

@@ -12,11 +12,11 @@ from typing import Any
 from bcf_trl.envs import ENV_NAMES
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import PRIOR_SPACES
+from bcf_trl.policies import DEPLOY_MODES
 from bcf_trl.priors import PRIOR_NAMES
 
 ALGO_NAMES = ("bcf", "prior")
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
-DEPLOY_MODES = ("policy", "bcf", "prior")
 
 
 def _get(cfg: Mapping[str, Any], field: str) -> Any:
@@ -67,6 +67,21 @@ def _choice(cfg, field: str, choices: Sequence[str]) -> str:
     return value
 
 
+def validate_modes(modes: Sequence[str], field: str) -> None:
+    """Checks a list of deploy modes (``policy``, ``bcf``, ``prior``)."""
+    for mode in modes:
+        if mode not in DEPLOY_MODES:
+            raise ConfigError(f"{field}: unknown mode {mode!r}; choose from {list(DEPLOY_MODES)}")
+
+
+def validate_evaluation(cfg: Mapping[str, Any]) -> None:
+    """Checks the fields of an evaluation run that training does not have."""
+    _integer(cfg, "episodes", 1)
+    _integer(cfg, "seed", 0)
+    if cfg.get("modes"):
+        validate_modes(cfg["modes"], "modes")
+
+
 def validate_task(cfg: Mapping[str, Any]) -> None:
     """Checks the env / prior / fusion fields (what evaluation needs)."""
     env_name = _choice(cfg, "env.name", ENV_NAMES)
@@ -105,7 +120,7 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     size = _integer(cfg, "buffer.size", 1)
     if size < batch:
         raise ConfigError(f"buffer.size: must be >= optim.batch_size ({batch}), got {size}")
-    total = _integer(cfg, "collector.total_frames", 1)
+    _integer(cfg, "collector.total_frames", 1)
     per_batch = _integer(cfg, "collector.frames_per_batch", 1)
     env_batch = _integer(cfg, "collector.env_batch", 1)
     if per_batch % env_batch:
@@ -116,9 +131,5 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
         if every % per_batch:
             raise ConfigError(f"{field}: must be a multiple of collector.frames_per_batch ({per_batch}), got {every}")
     _integer(cfg, "eval.episodes", 1)
-    modes = _get(cfg, "eval.modes")
-    for mode in modes:
-        if mode not in DEPLOY_MODES:
-            raise ConfigError(f"eval.modes: unknown mode {mode!r}; choose from {list(DEPLOY_MODES)}")
+    validate_modes(_get(cfg, "eval.modes"), "eval.modes")
     _choice(cfg, "logger.backend", LOGGER_BACKENDS)
-    del total

@@ -11,7 +11,7 @@ import torch
 
 from bcf_trl.agent import make_agent
 from bcf_trl.checkpoint import load_checkpoint
-from bcf_trl.config import DEPLOY_MODES, validate_task
+from bcf_trl.config import validate_evaluation, validate_task
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.training import make_task_env
@@ -33,17 +33,11 @@ def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
 
 def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
     """Evaluates the requested deploy modes and writes ``eval.json`` (and figures with ``plot``)."""
+    validate_evaluation(cfg)
     episodes, seed = cfg["episodes"], cfg["seed"]
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"episodes: must be an integer >= 1, got {episodes!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed: must be an integer >= 0, got {seed!r}")
     torch.set_num_threads(int(cfg.get("threads", 1)))
     agent_cfg, state = _eval_config(cfg)
     modes = cfg.get("modes") or (["prior"] if state is None else ["prior", "policy", "bcf"])
-    for mode in modes:
-        if mode not in DEPLOY_MODES:
-            raise ConfigError(f"modes: unknown mode {mode!r}; choose from {list(DEPLOY_MODES)}")
     if state is None and modes != ["prior"]:
         raise ConfigError("modes: algo=prior evaluates only the prior; pass a checkpoint for policy and bcf")
     env = make_task_env(agent_cfg, episodes)
