@@ -2,15 +2,28 @@
 
 The deployment object wraps a freshly built (untrained) agent: latency does
 not depend on the weights. The prior is the task's APF controller with the
-laser's Monte-Carlo noise; the observation is the first one of a seeded
-episode. Every mode (bcf, policy, prior) is timed, in alternation, with the
-default (one intra-op thread inside ``act``) and with the process's threads
-(``*_all_threads``), next to the BCFPolicy module called through TensorDict
-(``bcf_policy_module``), and the two halves of a BCF action: the ensemble
-network alone and the Monte-Carlo prior alone (one thread unless ``*_all_threads``).
+laser's Monte-Carlo noise. The observations are 64 consecutive frames of a
+seeded random-action episode, cycled, so that no two consecutive calls see the
+same input, as on a robot.
 
-Prints one JSON object as its last line; the headline figures are
-``bcf_us`` / ``bcf_hz`` (the default) and ``target_hz`` (1000).
+Two protocols, both alternating the candidates to spread the machine's drift:
+
+- ``*_us``: the steady state of a control loop. Each candidate is called 25
+  times in a row per block (``common.block_medians``); the headline,
+  ``bcf_us`` / ``bcf_hz``, is this for the default ``act`` (one intra-op
+  thread).
+- ``*_cold_us``: one call per candidate in turn (``common.interleaved_medians``),
+  so every call starts with the other candidates' code and data in the caches,
+  the ensemble's 2.6 MB of weights among them.
+
+Candidates: every mode (bcf, policy, prior) with one thread inside ``act``;
+bcf with the process's threads (``bcf_all_threads``); the BCFPolicy module
+through TensorDict (``bcf_policy_module``, what a TorchRL collector calls); and
+the two halves of a BCF action, the ensemble network with its moments
+(``ensemble``) and the Monte-Carlo prior (``control_prior``). ``probe_op_us``
+is one small torch op (a [32, 2] add) in the same run, for the machine's speed.
+
+Prints one JSON object as its last line; ``target_hz`` is 1000.
 """
 
 from __future__ import annotations
@@ -19,12 +32,14 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from common import interleaved_medians
+from common import block_medians, interleaved_medians
 
 from bcf_trl.agent import make_agent
 from bcf_trl.deploy import DeployedBCF
@@ -32,6 +47,7 @@ from bcf_trl.policies import DEPLOY_MODES
 from bcf_trl.training import make_task_env
 
 TARGET_HZ = 1000.0
+FRAMES = 64
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
 
 
@@ -42,78 +58,111 @@ def nav_config(members: int, samples: int) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
 
 
+def episode_frames(env, count: int, seed: int = 0) -> list[TensorDict]:
+    """``count`` consecutive unbatched frames (observation and sensors) of a random-action episode."""
+    env.set_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    frames = []
+    for _ in range(count):
+        frames.append(td[0].select("observation", "sensors").clone())
+        td["action"] = torch.rand(1, 2, generator=generator) * 2 - 1
+        td = env.step(td)["next"].exclude("reward")
+        if bool(td["done"].any()):
+            td = env.reset()
+    return frames
+
+
+def as_numpy(frame: TensorDict) -> dict[str, np.ndarray]:
+    """What a robot driver passes to act(): the observation and every raw sensor, by name."""
+    sensors = {"observation": frame["observation"].numpy()}
+    sensors.update({name: value.numpy() for name, value in frame["sensors"].items()})
+    return sensors
+
+
+class Cycle:
+    """Calls ``fn`` on the next item of ``items`` at every call."""
+
+    def __init__(self, fn, items) -> None:
+        self.fn, self.items, self.index = fn, items, 0
+
+    def __call__(self):
+        self.index = (self.index + 1) % len(self.items)
+        return self.fn(self.items[self.index])
+
+
+def one_thread(fn):
+    def call(*args):
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return fn(*args)
+        finally:
+            torch.set_num_threads(threads)
+
+    return call
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--members", type=int, default=10)
     parser.add_argument("--samples", type=int, default=32)
-    parser.add_argument("--repeats", type=int, default=500)
+    parser.add_argument("--blocks", type=int, default=40, help="blocks of 25 consecutive calls per candidate")
+    parser.add_argument("--repeats", type=int, default=300, help="round-robin rounds of the cold protocol")
     args = parser.parse_args()
     torch.manual_seed(0)
     cfg = nav_config(args.members, args.samples)
     env = make_task_env(cfg, 1)
     agent = make_agent(cfg, env)
-    env.set_seed(0)
-    first = env.reset()[0]
-    sensors = {"observation": first["observation"].numpy()}
-    sensors.update({name: value.numpy() for name, value in first["sensors"].items()})
-    # The default (one intra-op thread inside act) against the process's thread count.
+    frames = episode_frames(env, FRAMES)
+    robot_inputs = [as_numpy(frame) for frame in frames]
     default = DeployedBCF.from_agent(agent, env)
     threaded = DeployedBCF.from_agent(agent, env, single_thread=False)
+    policy, generator = agent.policy, torch.Generator()
 
-    calls = {}
-    for mode in DEPLOY_MODES:
-        calls[mode] = lambda mode=mode: default.act(sensors, mode)
-        calls[f"{mode}_all_threads"] = lambda mode=mode: threaded.act(sensors, mode)
-    # Reference points in the same run: the BCFPolicy module through TensorDict
-    # (what a TorchRL collector calls), and the two halves of a BCF action.
-    frame = first.select("observation", "sensors")
-    obs = first["observation"]
-    sensor_td = frame.select("sensors")
-
-    def module_call():
+    def module_call(frame):
         with torch.inference_mode(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            return agent.policy(frame.clone())
+            return policy(frame.clone())
 
-    def network_call():
+    def ensemble_call(frame):
         with torch.inference_mode():
-            return agent.actor_network(obs.expand(args.members, *obs.shape))
+            return policy.ensemble_actor.gaussians(frame["observation"])
 
-    def prior_call():
+    def prior_call(frame):
         with torch.inference_mode():
-            return agent.policy.prior(sensor_td.clone())
+            return policy.prior.moments(frame, generator.manual_seed(0))
 
-    def one_thread(fn):
-        def call():
-            threads = torch.get_num_threads()
-            torch.set_num_threads(1)
-            try:
-                return fn()
-            finally:
-                torch.set_num_threads(threads)
-
-        return call
-
+    probe = torch.zeros(32, 2)
+    calls = {mode: Cycle(lambda sensors, mode=mode: default.act(sensors, mode), robot_inputs) for mode in DEPLOY_MODES}
     calls.update(
         {
-            "bcf_policy_module_all_threads": module_call,
-            "bcf_policy_module": one_thread(module_call),
-            "ensemble_network": one_thread(network_call),
-            "control_prior": one_thread(prior_call),
+            "bcf_all_threads": Cycle(lambda sensors: threaded.act(sensors, "bcf"), robot_inputs),
+            "bcf_policy_module": Cycle(one_thread(module_call), frames),
+            "ensemble": Cycle(one_thread(ensemble_call), frames),
+            "control_prior": Cycle(one_thread(prior_call), frames),
+            "probe_op": lambda: torch.add(probe, probe),
         }
     )
-    medians = interleaved_medians(calls, repeats=args.repeats, warmup=50)
+    steady = block_medians(calls, blocks=args.blocks, calls=25)
+    cold = interleaved_medians({name: calls[name] for name in ("bcf", "bcf_all_threads", "bcf_policy_module")}, repeats=args.repeats, warmup=20)
     result = {
         "env": "nav",
         "members": args.members,
         "mc_samples": args.samples,
-        "hidden": [256, 256],
+        "hidden": cfg["network"]["actor_hidden"],
         "threads": torch.get_num_threads(),
-        "repeats": args.repeats,
+        "frames": FRAMES,
+        "blocks": args.blocks,
+        "calls_per_block": 25,
+        "cold_repeats": args.repeats,
         "target_hz": TARGET_HZ,
     }
-    for name, seconds in medians.items():
-        result[f"{name}_us"] = round(seconds * 1e6, 1)
-        result[f"{name}_hz"] = round(1.0 / seconds, 1)
+    for name, seconds in steady.items():
+        result[f"{name}_us"] = round(seconds * 1e6, 2 if name == "probe_op" else 1)
+    for name, seconds in cold.items():
+        result[f"{name}_cold_us"] = round(seconds * 1e6, 1)
+    result["bcf_hz"] = round(1.0 / steady["bcf"], 1)
+    result["bcf_cold_hz"] = round(1.0 / cold["bcf"], 1)
     result["meets_target"] = result["bcf_hz"] >= TARGET_HZ
     print(json.dumps(result))
 

@@ -1,9 +1,17 @@
 """Vectorised ensemble layers against per-member computations."""
 
 import torch
+from tensordict.nn import NormalParamExtractor
 from torch import nn
 
-from bcf_trl.ensemble import EnsembleActor, EnsembleLinear, EnsembleMLP, RandomizedPriorMLP, make_actor_network
+from bcf_trl.ensemble import (
+    EnsembleActor,
+    EnsembleLinear,
+    EnsembleMLP,
+    GaussianParamExtractor,
+    RandomizedPriorMLP,
+    make_actor_network,
+)
 
 
 def test_ensemble_linear_equals_each_members_affine_map():
@@ -58,3 +66,36 @@ def test_randomized_prior_functions_are_fixed_and_separate_members():
     out.sum().backward()
     assert all(p.grad is not None for p in net.trainable.parameters())
     assert all(not b.requires_grad for b in net.prior.buffers())
+
+
+def test_gaussian_head_is_torchrls_normal_param_extractor_bit_for_bit():
+    torch.manual_seed(0)
+    # Wide enough to reach the softplus threshold and the 1e-4 floor.
+    x = (torch.randn(20000, 6) * 30).requires_grad_()
+    stock, ours = NormalParamExtractor(), GaussianParamExtractor()
+    (loc_a, scale_a), (loc_b, scale_b) = stock(x), ours(x)
+    assert torch.equal(loc_a, loc_b) and torch.equal(scale_a, scale_b)
+    assert scale_b.min() >= 1e-4
+    weights = torch.randn(20000, 3)
+    grad_a = torch.autograd.grad(((loc_a + scale_a) * weights).sum(), x)[0]
+    grad_b = torch.autograd.grad(((loc_b + scale_b) * weights).sum(), x)[0]
+    assert torch.equal(grad_a, grad_b)
+    x64 = torch.randn(100, 4, dtype=torch.float64)
+    assert torch.equal(stock(x64)[1], ours(x64)[1]) and ours(x64)[1].dtype == torch.float64
+
+
+def test_ensemble_actor_flags_only_the_samples_with_a_non_finite_member():
+    torch.manual_seed(0)
+    members = 4
+    net = make_actor_network(members, 5, 2, hidden=(16,))
+    actor = EnsembleActor(net, members)
+    obs = torch.randn(3, 5)
+    obs[1, 0] = float("nan")
+    out = actor.gaussians(obs)
+    assert out.finite.squeeze(-1).tolist() == [True, False, True] and out.all_finite is False
+    clean = actor.gaussians(obs[[0, 2]])
+    assert clean.all_finite is True
+    # The finite samples' mixture is untouched by the broken one.
+    torch.testing.assert_close(out.policy_loc[[0, 2]], clean.policy_loc)
+    torch.testing.assert_close(out.policy_scale[[0, 2]], clean.policy_scale)
+    assert torch.isfinite(out.policy_loc).all() and torch.isfinite(out.policy_scale).all()

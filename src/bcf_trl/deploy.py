@@ -44,7 +44,6 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint
@@ -200,44 +199,39 @@ class DeployedBCF:
         td = TensorDict({OBSERVATION: tensors[OBSERVATION], "sensors": sensors}, batch_size=[])
         if self.seed is not None:
             self._generator.manual_seed(self.seed)
-        # The policy may be shared with a training run (from_agent): lend its
-        # prior this object's generator, and the BCF mode, for the call only.
-        shared_generator, self._prior.generator = self._prior.generator, self._generator
-        shared_mode, self._policy.mode = self._policy.mode, "bcf"
-        try:
-            # One BCF pass computes every Gaussian reported in info.
-            with set_exploration_type(ExplorationType.DETERMINISTIC):
-                self._policy(td)
-        finally:
-            self._prior.generator = shared_generator
-            self._policy.mode = shared_mode
-        fallback = bool(td.get("fallback").any())
+        # One BCF pass computes every Gaussian reported in info. The tensor-level
+        # call leaves a policy shared with a training run (from_agent) untouched:
+        # its mode, its prior's generator and the tensordict's entries.
+        out = self._policy.gaussians(td, mode="bcf", generator=self._generator)
+        ensemble, prior = out.ensemble, out.prior
+        policy_broken = not ensemble.all_finite
+        fallback = policy_broken
         if mode == "bcf":
-            action = td.get("action")
+            action = torch.tanh(out.loc)
         elif mode == "policy":
             # The policy's own mean, or the prior's where the ensemble broke (as BCFPolicy does).
-            action = torch.tanh(td.get("loc")) if fallback else torch.tanh(td.get("policy_loc"))
+            action = torch.tanh(out.loc if policy_broken else ensemble.policy_loc)
         else:
             action = self._prior.deterministic_action(td)
         if not bool(torch.isfinite(action).all()):
             # Only a broken controller gets here; the zero command is the safe stop.
             action = torch.zeros_like(action)
             fallback = True
-        finite_policy = bool(td.get("policy_finite").all())
-        nan = torch.full_like(td.get("prior_loc"), float("nan"))
-        prior_info = {}
-        if "prior_info" in td.keys():
-            prior_info = {name: value.numpy() for name, value in td.get("prior_info").items()}
+        if policy_broken:
+            nan = torch.full_like(prior.loc, float("nan"))
+            policy_loc, policy_scale = nan, nan
+        else:
+            policy_loc, policy_scale = ensemble.policy_loc, ensemble.policy_scale
         info = {
-            "policy_loc": (td.get("policy_loc") if finite_policy else nan).numpy(),
-            "policy_scale": (td.get("policy_scale") if finite_policy else nan).numpy(),
-            "prior_loc": td.get("prior_loc").numpy(),
-            "prior_scale": td.get("prior_scale").numpy(),
-            "loc": td.get("loc").numpy(),
-            "scale": td.get("scale").numpy(),
-            "prior_share": td.get("prior_share").numpy(),
+            "policy_loc": policy_loc.numpy(),
+            "policy_scale": policy_scale.numpy(),
+            "prior_loc": prior.loc.numpy(),
+            "prior_scale": prior.scale.numpy(),
+            "loc": out.loc.numpy(),
+            "scale": out.scale.numpy(),
+            "prior_share": out.prior_share.numpy(),
             "fallback": fallback,
-            "prior_info": prior_info,
+            "prior_info": {name: value.numpy() for name, value in prior.info.items()},
         }
         return action.numpy(), info
 

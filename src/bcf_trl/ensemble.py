@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
@@ -19,7 +20,7 @@ from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
 from bcf_trl.exceptions import ConfigError
-from bcf_trl.fusion import mixture_moments
+from bcf_trl.fusion import mixture_moments_unchecked
 
 
 class EnsembleLinear(nn.Module):
@@ -39,6 +40,8 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(members, 1, out_features).uniform_(-bound, bound))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 3:  # [M, B, in]: the loss's batches and the actor's, no reshapes
+            return torch.baddbmm(self.bias, x, self.weight)
         batch_shape = x.shape[1:-1]
         flat = x.reshape(self.members, -1, self.in_features)
         out = torch.baddbmm(self.bias, flat, self.weight)
@@ -67,10 +70,18 @@ class EnsembleMLP(nn.Module):
                 layers.append(nn.ReLU())
         self.layers = nn.Sequential(*layers)
         self.members = members
+        # The same modules, for forward (a tuple: not registered a second time).
+        self._linears = tuple(layer for layer in layers if isinstance(layer, EnsembleLinear))
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         x = inputs[0] if len(inputs) == 1 else torch.cat(inputs, dim=-1)
-        return self.layers(x)
+        # The layers' own forwards, without nn.Sequential's per-module call
+        # machinery: a third of the network's time for one observation
+        # (benchmarks/deploy_act.py). Module hooks on the layers are not run.
+        *hidden, last = self._linears
+        for linear in hidden:
+            x = torch.relu(linear.forward(x))
+        return last.forward(x)
 
 
 class RandomizedPriorMLP(nn.Module):
@@ -101,6 +112,35 @@ class RandomizedPriorMLP(nn.Module):
         return self.trainable(*inputs) + self.prior_scale * prior_out
 
 
+class GaussianParamExtractor(NormalParamExtractor):
+    """TorchRL's ``NormalParamExtractor`` (default biased softplus) with its constants as tensors.
+
+    Same values and gradients as the stock module, bit for bit
+    (``tests/test_ensemble.py``): ``loc, raw = x.chunk(2, -1)`` and
+    ``scale = max(softplus(raw + bias) + min_val, scale_lb)``. A Python float
+    operand costs a scalar-to-tensor conversion per op; for one observation
+    that is half this head's time.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        mapping = self.scale_mapping
+        self._floats = (float(mapping.bias), float(mapping.min_val), float(self.scale_lb))
+        self._constants: dict[tuple[torch.dtype, torch.device], tuple[torch.Tensor, ...]] = {}
+
+    def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        tensor, *others = tensors
+        key = (tensor.dtype, tensor.device)
+        constants = self._constants.get(key)
+        if constants is None:
+            constants = tuple(torch.tensor(v, dtype=tensor.dtype, device=tensor.device) for v in self._floats)
+            self._constants[key] = constants
+        bias, min_val, scale_lb = constants
+        loc, raw = tensor.chunk(2, -1)
+        scale = torch.clamp_min(nn.functional.softplus(raw + bias) + min_val, scale_lb)
+        return (loc, scale, *others)
+
+
 def make_actor_network(
     members: int,
     obs_dim: int,
@@ -111,12 +151,12 @@ def make_actor_network(
     """The ensemble's Gaussian head: ``[M, *batch, obs] -> (loc, scale)``, each ``[M, *batch, act]``.
 
     ``scale`` goes through TorchRL's ``NormalParamExtractor`` (biased softplus),
-    as in TorchRL's SAC recipe.
+    as in TorchRL's SAC recipe (:class:`GaussianParamExtractor`, the same map).
     """
     net: nn.Module = EnsembleMLP(members, obs_dim, 2 * action_dim, hidden)
     if prior_fn_scale is not None:
         net = RandomizedPriorMLP(net, EnsembleMLP(members, obs_dim, 2 * action_dim, hidden), prior_fn_scale)
-    return nn.Sequential(net, NormalParamExtractor())
+    return nn.Sequential(net, GaussianParamExtractor())
 
 
 def make_ensemble_actor(
@@ -158,13 +198,44 @@ def make_ensemble_critic(
     )
 
 
+class EnsembleGaussians(NamedTuple):
+    """What :meth:`EnsembleActor.gaussians` computes for a batch of observations.
+
+    Attributes:
+        ensemble_loc, ensemble_scale: the members' Gaussians, ``[*batch, M, act]``.
+        policy_loc, policy_scale: their moment-matched mixture, ``[*batch, act]``
+            (over finite members only: a sample with any non-finite member gets
+            the mixture of placeholders ``N(0, 1)`` and ``finite`` False).
+        finite: ``[*batch, 1]`` bool, True where every member's output is finite.
+        all_finite: ``finite.all()`` as a Python bool (the one host sync of the check).
+    """
+
+    ensemble_loc: torch.Tensor
+    ensemble_scale: torch.Tensor
+    policy_loc: torch.Tensor
+    policy_scale: torch.Tensor
+    finite: torch.Tensor
+    all_finite: bool
+
+    def write(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Sets ``ensemble_loc``, ``ensemble_scale``, ``policy_loc``, ``policy_scale`` and ``policy_finite``."""
+        tensordict.set("ensemble_loc", self.ensemble_loc)
+        tensordict.set("ensemble_scale", self.ensemble_scale)
+        tensordict.set("policy_loc", self.policy_loc)
+        tensordict.set("policy_scale", self.policy_scale)
+        tensordict.set("policy_finite", self.finite)
+        return tensordict
+
+
 class EnsembleActor(TensorDictModuleBase):
     """Evaluates all members on one observation batch and moment-matches them.
 
     Reads ``observation`` ``[*batch, obs]``; writes ``ensemble_loc`` and
     ``ensemble_scale`` of shape ``[*batch, M, act]`` (the member dimension
-    leads the per-sample dims; TensorDict requires the batch dims first), and
-    ``policy_loc``/``policy_scale`` ``[*batch, act]``, the mixture's moments.
+    leads the per-sample dims; TensorDict requires the batch dims first),
+    ``policy_loc``/``policy_scale`` ``[*batch, act]``, the mixture's moments,
+    and ``policy_finite`` ``[*batch, 1]``. :meth:`gaussians` is the same
+    computation on tensors, for callers without a tensordict.
 
     Args:
         actor_network: the module from :func:`make_actor_network` (shared with the loss).
@@ -176,23 +247,35 @@ class EnsembleActor(TensorDictModuleBase):
         self.actor_network = actor_network
         self.members = members
         self.in_keys = [observation_key]
-        self.out_keys = ["ensemble_loc", "ensemble_scale", "policy_loc", "policy_scale"]
+        self.out_keys = ["ensemble_loc", "ensemble_scale", "policy_loc", "policy_scale", "policy_finite"]
+
+    def gaussians(self, observation: torch.Tensor) -> EnsembleGaussians:
+        """Every member's Gaussian and their mixture for ``observation`` ``[*batch, obs]``."""
+        batch_shape = observation.shape[:-1]
+        # Every member reads the same rows: one [M, B, obs] broadcast view, no copy.
+        rows = observation.reshape(1, -1, observation.shape[-1]).expand(self.members, -1, -1)
+        loc, scale = self.actor_network(rows)  # [M, B, act] each
+        if batch_shape:
+            loc = loc.transpose(0, 1).reshape(*batch_shape, self.members, -1)
+            scale = scale.transpose(0, 1).reshape(*batch_shape, self.members, -1)
+        else:  # one observation (deployment): [M, 1, act] -> [M, act]
+            loc, scale = loc.squeeze(1), scale.squeeze(1)
+        policy_loc, policy_scale = mixture_moments_unchecked(loc, scale, dim=-2)
+        # A non-finite member makes its sample's moments non-finite (NaN and inf
+        # survive the mean and the squares), so the check runs on the small
+        # moments; finite moments that overflowed only make it conservative.
+        finite = torch.isfinite(policy_loc + policy_scale).all(-1, keepdim=True)
+        all_finite = bool(finite.all())
+        if not all_finite:
+            # Non-finite members must not poison the mixture; the policy replaces
+            # those samples by the prior (see BCFPolicy).
+            members_finite = torch.isfinite(loc + scale).flatten(-2).all(-1, keepdim=True)
+            finite = finite & members_finite
+            mask = finite.unsqueeze(-1)
+            policy_loc, policy_scale = mixture_moments_unchecked(
+                torch.where(mask, loc, torch.zeros_like(loc)), torch.where(mask, scale, torch.ones_like(scale)), dim=-2
+            )
+        return EnsembleGaussians(loc, scale, policy_loc, policy_scale, finite, all_finite)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get(self.in_keys[0])
-        loc, scale = self.actor_network(obs.unsqueeze(0).expand(self.members, *obs.shape))
-        loc, scale = loc.movedim(0, -2), scale.movedim(0, -2)
-        tensordict.set("ensemble_loc", loc)
-        tensordict.set("ensemble_scale", scale)
-        # NaN and inf survive the sum, so one reduction checks both tensors.
-        finite = torch.isfinite(loc + scale).all(-1).all(-1)
-        if not bool(finite.all()):
-            # Non-finite members must not poison mixture_moments' input checks;
-            # the policy replaces those samples by the prior (see BCFPolicy).
-            loc = torch.where(finite[..., None, None], loc, torch.zeros_like(loc))
-            scale = torch.where(finite[..., None, None], scale, torch.ones_like(scale))
-        policy_loc, policy_scale = mixture_moments(loc, scale, dim=-2)
-        tensordict.set("policy_loc", policy_loc)
-        tensordict.set("policy_scale", policy_scale)
-        tensordict.set("policy_finite", finite.unsqueeze(-1))
-        return tensordict
+        return self.gaussians(tensordict.get(self.in_keys[0])).write(tensordict)

@@ -89,9 +89,9 @@ def fuse_pair(
         ``(loc, scale, share_b)``, with ``share_b`` the second expert's fraction
         of the fused precision.
     """
-    precision_a = scale_a.square().reciprocal()
-    precision_b = scale_b.square().reciprocal()
-    variance = (precision_a + precision_b).reciprocal()
+    precision_a = scale_a.pow(-2)  # one kernel, bit-identical to 1 / scale^2
+    precision_b = scale_b.pow(-2)
+    variance = (precision_a + precision_b).reciprocal_()
     share_b = precision_b * variance
     loc = loc_a + share_b * (loc_b - loc_a)
     return loc, variance.sqrt(), share_b
@@ -113,11 +113,17 @@ def mixture_moments(locs: torch.Tensor, scales: torch.Tensor, dim: int = 0) -> t
         ``(loc, scale)`` of the moment-matched Gaussian, with ``dim`` reduced.
     """
     _check_pair(locs, scales)
-    dim = _normalised_dim(dim, locs.ndim)
-    loc = locs.mean(dim=dim)
-    spread = (locs - loc.unsqueeze(dim)).pow(2).mean(dim=dim)
-    variance = scales.pow(2).mean(dim=dim) + spread
-    return loc, variance.sqrt()
+    return mixture_moments_unchecked(locs, scales, _normalised_dim(dim, locs.ndim))
+
+
+def mixture_moments_unchecked(locs: torch.Tensor, scales: torch.Tensor, dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`mixture_moments` without its input checks (host syncs): the per-step fast path.
+
+    The caller guarantees matching shapes, positive scales and a valid ``dim``.
+    """
+    loc = locs.mean(dim)
+    spread = (locs - loc.unsqueeze(dim)).square_().mean(dim)
+    return loc, scales.square().mean(dim).add_(spread).sqrt_()
 
 
 def prior_to_presquash(prior_loc: torch.Tensor, prior_space: str) -> torch.Tensor:
@@ -154,12 +160,15 @@ class FusionModule(TensorDictModuleBase):
         self.in_keys = ["policy_loc", "policy_scale", "prior_loc", "prior_scale"]
         self.out_keys = ["loc", "scale", "prior_share"]
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
+    def fuse(
+        self, policy_loc: torch.Tensor, policy_scale: torch.Tensor, prior_loc: torch.Tensor, prior_scale: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(loc, scale, prior_share)`` on tensors; ``prior_loc`` is the prior's action in [-1, 1]."""
         # Both scales come from modules that keep them positive (softplus + floor, sigma_d floor).
-        loc, scale, prior_share = fuse_pair(
-            tensordict.get("policy_loc"), tensordict.get("policy_scale"), prior_loc, tensordict.get("prior_scale")
-        )
+        return fuse_pair(policy_loc, policy_scale, prior_to_presquash(prior_loc, self.prior_space), prior_scale)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        loc, scale, prior_share = self.fuse(*(tensordict.get(key) for key in self.in_keys))
         tensordict.set("loc", loc)
         tensordict.set("scale", scale)
         tensordict.set("prior_share", prior_share)

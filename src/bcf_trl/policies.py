@@ -15,17 +15,39 @@ Gaussian; ``fallback`` marks it so that training and deployment can count it.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from bcf_trl.ensemble import EnsembleActor
+from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import FusionModule, prior_to_presquash
-from bcf_trl.priors.base import ControlPrior
+from bcf_trl.priors.base import ControlPrior, PriorGaussian
 
 DEPLOY_MODES = ("bcf", "policy", "prior")
+
+
+class BCFGaussians(NamedTuple):
+    """What :meth:`BCFPolicy.gaussians` computes for one step.
+
+    Attributes:
+        ensemble: the members' Gaussians and their mixture.
+        prior: the control prior's Gaussian and diagnostics.
+        loc, scale: the pre-squash Gaussian acted on, ``[*batch, act]``.
+        prior_share: the prior's fraction of the fused precision (0 in ``policy`` mode).
+        fallback: ``[*batch, 1]`` bool, True where the ensemble was not finite
+            and the prior's Gaussian was used instead.
+    """
+
+    ensemble: EnsembleGaussians
+    prior: PriorGaussian
+    loc: torch.Tensor
+    scale: torch.Tensor
+    prior_share: torch.Tensor
+    fallback: torch.Tensor
 
 
 def squash_sample(loc: torch.Tensor, scale: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -85,35 +107,57 @@ class BCFPolicy(TensorDictModuleBase):
             raise ConfigError(f"mode: expected one of {DEPLOY_MODES}, got {value!r}")
         self._mode = value
 
+    def gaussians(
+        self, tensordict: TensorDictBase, mode: str | None = None, generator: torch.Generator | None = None
+    ) -> BCFGaussians:
+        """Every Gaussian of one BCF step, on tensors; ``tensordict`` is read, not written.
+
+        Args:
+            tensordict: holds ``in_keys`` (the observation and the prior's sensors).
+            mode: ``bcf`` or ``policy`` (default: the policy's mode; ``prior``
+                mode has no Gaussian, see :meth:`forward`).
+            generator: the prior's sensor-noise generator for this call (default: its own).
+
+        Returns:
+            The ensemble's and the prior's Gaussians, and ``loc``/``scale``/
+            ``prior_share``/``fallback`` of the mode, with the prior's
+            Gaussian in place of the policy's where the ensemble is not finite.
+        """
+        mode = self._mode if mode is None else mode
+        if mode not in ("bcf", "policy"):
+            raise ConfigError(f"mode: gaussians() takes 'bcf' or 'policy', got {mode!r}")
+        ensemble = self.ensemble_actor.gaussians(tensordict.get(self.ensemble_actor.in_keys[0]))
+        prior = self.prior.moments(tensordict, generator)
+        if mode == "bcf":
+            loc, scale, share = self.fusion.fuse(ensemble.policy_loc, ensemble.policy_scale, prior.loc, prior.scale)
+        else:
+            loc, scale = ensemble.policy_loc, ensemble.policy_scale
+            share = torch.zeros_like(loc)
+        fallback = ~ensemble.finite
+        if not ensemble.all_finite:
+            finite = ensemble.finite
+            loc = torch.where(finite, loc, prior_to_presquash(prior.loc, self.prior_space))
+            scale = torch.where(finite, scale, prior.scale)
+            share = torch.where(finite, share, torch.ones_like(share))
+        return BCFGaussians(ensemble, prior, loc, scale, share, fallback)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._mode == "prior":
             return self._prior_action(tensordict)
-        self.ensemble_actor(tensordict)
-        self.prior(tensordict)
-        finite = tensordict.get("policy_finite")
-        if self._mode == "bcf":
-            self.fusion(tensordict)
-            loc, scale = tensordict.get("loc"), tensordict.get("scale")
-            share = tensordict.get("prior_share")
-        else:
-            loc, scale = tensordict.get("policy_loc"), tensordict.get("policy_scale")
-            share = torch.zeros_like(loc)
-        fallback = ~finite
-        if bool(fallback.any()):
-            prior_loc = prior_to_presquash(tensordict.get("prior_loc"), self.prior_space)
-            loc = torch.where(finite, loc, prior_loc)
-            scale = torch.where(finite, scale, tensordict.get("prior_scale"))
-            share = torch.where(finite, share, torch.ones_like(share))
-        action = squash_sample(loc, scale)
+        out = self.gaussians(tensordict)
+        action = squash_sample(out.loc, out.scale)
+        fallback = out.fallback
         # Last line of defence: a non-finite value here can only come from the
         # controller itself; a zero command is the safe stop.
         action_ok = torch.isfinite(action).all(-1, keepdim=True)
         if not bool(action_ok.all()):
             action = torch.where(action_ok, action, torch.zeros_like(action))
             fallback = fallback | ~action_ok
-        tensordict.set("loc", loc)
-        tensordict.set("scale", scale)
-        tensordict.set("prior_share", share)
+        out.ensemble.write(tensordict)
+        out.prior.write(tensordict)
+        tensordict.set("loc", out.loc)
+        tensordict.set("scale", out.scale)
+        tensordict.set("prior_share", out.prior_share)
         tensordict.set("fallback", fallback)
         tensordict.set("action", action)
         return tensordict

@@ -11,7 +11,7 @@ deviation, floored at sigma_d so that the prior never collapses to a point.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Protocol, Union, runtime_checkable
+from typing import NamedTuple, Protocol, Union, runtime_checkable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -63,6 +63,30 @@ def _as_positive_tensor(name: str, value: ScaleLike, allow_zero: bool) -> torch.
         bound = ">= 0" if allow_zero else "> 0"
         raise ConfigError(f"{name}: must be {bound}, got {value!r}")
     return tensor
+
+
+def _cast_like(tensor: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    # .to() costs a dispatch even when it has nothing to do; this runs every step.
+    if tensor.dtype == like.dtype and tensor.device == like.device:
+        return tensor
+    return tensor.to(like)
+
+
+class PriorGaussian(NamedTuple):
+    """The control prior's Gaussian: ``loc``, ``scale`` ``[*batch, act]`` and the
+    controller's diagnostics reduced over the samples (flags OR-ed, numbers averaged)."""
+
+    loc: torch.Tensor
+    scale: torch.Tensor
+    info: dict[str, torch.Tensor]
+
+    def write(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Sets ``prior_loc``, ``prior_scale`` and ``("prior_info", name)`` for each diagnostic."""
+        tensordict.set("prior_loc", self.loc)
+        tensordict.set("prior_scale", self.scale)
+        for name, value in self.info.items():
+            tensordict.set(("prior_info", name), value)
+        return tensordict
 
 
 class ControlPrior(TensorDictModuleBase):
@@ -122,7 +146,7 @@ class ControlPrior(TensorDictModuleBase):
         """The non-zero sensor noise levels, by sensor key."""
         return dict(self._sigma_model)
 
-    def _tiled_noisy_sensors(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def _tiled_noisy_sensors(self, tensordict: TensorDictBase, generator: torch.Generator | None) -> TensorDictBase:
         batch = tensordict.batch_size
         tiled = TensorDict(batch_size=[self.num_samples, *batch], device=tensordict.device)
         for key in self.in_keys:
@@ -132,26 +156,36 @@ class ControlPrior(TensorDictModuleBase):
                 # A read-only broadcast view: controllers must not write to their inputs.
                 tiled.set(key, clean.expand(self.num_samples, *clean.shape))
             else:
-                noise = torch.randn((self.num_samples, *clean.shape), generator=self.generator, dtype=clean.dtype, device=clean.device)
-                tiled.set(key, clean + noise * sigma.to(clean))
+                noise = torch.randn((self.num_samples, *clean.shape), generator=generator, dtype=clean.dtype, device=clean.device)
+                tiled.set(key, noise.mul_(_cast_like(sigma, clean)).add_(clean))
         return tiled
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tiled = self._tiled_noisy_sensors(tensordict)
+    def moments(self, tensordict: TensorDictBase, generator: torch.Generator | None = None) -> PriorGaussian:
+        """The prior's Gaussian for the sensors in ``tensordict`` (read, not written).
+
+        Args:
+            tensordict: holds ``in_keys``, batch shape ``[*batch]``.
+            generator: the sensor noise's generator for this call; ``None``
+                uses the prior's own ``generator``.
+
+        Returns:
+            ``(loc, scale, info)``, ``[*batch, act]`` each and the reduced diagnostics.
+        """
+        tiled = self._tiled_noisy_sensors(tensordict, self.generator if generator is None else generator)
         actions, info = split_controller_output(self.controller(tiled))
         # Mean as first sample plus the mean deviation from it: exact when all
         # samples agree (sigma_model = 0) and better conditioned in float32.
         anchor = actions[0]
-        deviation = actions - anchor
-        loc = anchor + deviation.mean(0)
-        std = (actions - loc).pow(2).mean(0).sqrt()  # N^-1 normalisation, as in the paper
-        scale = torch.maximum(std, self.sigma_d.to(std))  # broadcasts a scalar or per-action floor
-        tensordict.set("prior_loc", loc)
-        tensordict.set("prior_scale", scale)
-        for name, value in info.items():
-            reduced = value.any(0) if value.dtype == torch.bool else value.float().mean(0)
-            tensordict.set(("prior_info", name), reduced)
-        return tensordict
+        loc = (actions - anchor).mean(0).add_(anchor)
+        std = (actions - loc).square_().mean(0).sqrt_()  # N^-1 normalisation, as in the paper
+        scale = torch.maximum(std, _cast_like(self.sigma_d, std))  # broadcasts a scalar or per-action floor
+        reduced = {
+            name: value.any(0) if value.dtype == torch.bool else value.float().mean(0) for name, value in info.items()
+        }
+        return PriorGaussian(loc, scale, reduced)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.moments(tensordict).write(tensordict)
 
     @torch.no_grad()
     def deterministic_action(self, tensordict: TensorDictBase) -> torch.Tensor:
