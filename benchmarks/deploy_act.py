@@ -17,19 +17,23 @@ Two protocols, both alternating the candidates to spread the machine's drift:
   the ensemble's 2.6 MB of weights among them.
 
 Candidates: every mode (bcf, policy, prior) with one thread inside ``act``;
-bcf with the process's threads (``bcf_all_threads``); the BCFPolicy module
+bcf with the process's threads (``bcf_all_threads``); bcf with the step
+compiled by ``torch.compile`` (``bcf_compiled``, ``load(..., compiled=True)``;
+``compile_s`` is its one-off compilation); the BCFPolicy module
 through TensorDict (``bcf_policy_module``, what a TorchRL collector calls); and
 the two halves of a BCF action, the ensemble network with its moments
 (``ensemble``) and the Monte-Carlo prior (``control_prior``). ``probe_op_us``
 is one small torch op (a [32, 2] add) in the same run, for the machine's speed.
 
-Prints one JSON object as its last line; ``target_hz`` is 1000.
+Prints one JSON object as its last line; ``target_hz`` is 1000, ``meets_target``
+is for the default ``act`` and ``meets_target_compiled`` for the compiled one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +122,9 @@ def main() -> None:
     robot_inputs = [as_numpy(frame) for frame in frames]
     default = DeployedBCF.from_agent(agent, env)
     threaded = DeployedBCF.from_agent(agent, env, single_thread=False)
+    start = time.perf_counter()
+    compiled = DeployedBCF.from_agent(agent, env, compiled=True)
+    compile_s = time.perf_counter() - start
     policy, generator = agent.policy, torch.Generator()
 
     def module_call(frame):
@@ -137,6 +144,7 @@ def main() -> None:
     calls.update(
         {
             "bcf_all_threads": Cycle(lambda sensors: threaded.act(sensors, "bcf"), robot_inputs),
+            "bcf_compiled": Cycle(lambda sensors: compiled.act(sensors, "bcf"), robot_inputs),
             "bcf_policy_module": Cycle(one_thread(module_call), frames),
             "ensemble": Cycle(one_thread(ensemble_call), frames),
             "control_prior": Cycle(one_thread(prior_call), frames),
@@ -144,7 +152,8 @@ def main() -> None:
         }
     )
     steady = block_medians(calls, blocks=args.blocks, calls=25)
-    cold = interleaved_medians({name: calls[name] for name in ("bcf", "bcf_all_threads", "bcf_policy_module")}, repeats=args.repeats, warmup=20)
+    cold_names = ("bcf", "bcf_all_threads", "bcf_compiled", "bcf_policy_module")
+    cold = interleaved_medians({name: calls[name] for name in cold_names}, repeats=args.repeats, warmup=20)
     result = {
         "env": "nav",
         "members": args.members,
@@ -156,6 +165,7 @@ def main() -> None:
         "calls_per_block": 25,
         "cold_repeats": args.repeats,
         "target_hz": TARGET_HZ,
+        "compile_s": round(compile_s, 1),
     }
     for name, seconds in steady.items():
         result[f"{name}_us"] = round(seconds * 1e6, 2 if name == "probe_op" else 1)
@@ -163,7 +173,9 @@ def main() -> None:
         result[f"{name}_cold_us"] = round(seconds * 1e6, 1)
     result["bcf_hz"] = round(1.0 / steady["bcf"], 1)
     result["bcf_cold_hz"] = round(1.0 / cold["bcf"], 1)
+    result["bcf_compiled_hz"] = round(1.0 / steady["bcf_compiled"], 1)
     result["meets_target"] = result["bcf_hz"] >= TARGET_HZ
+    result["meets_target_compiled"] = result["bcf_compiled_hz"] >= TARGET_HZ
     print(json.dumps(result))
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.deploy import DeployedBCF, load
 from bcf_trl.ensemble import EnsembleActor, make_actor_network
 from bcf_trl.exceptions import CheckpointError, ConfigError
-from bcf_trl.policies import BCFPolicy
+from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
 from bcf_trl.priors import ControlPrior, make_controller
 from bcf_trl.training import Trainer, make_task_env
 
@@ -266,3 +267,24 @@ def test_from_agent_leaves_the_shared_prior_untouched():
     env.set_seed(0)
     deployed.act(as_numpy(env.reset()[0]))
     assert agent.policy.prior.generator is None
+
+
+@pytest.mark.skipif(
+    not any(shutil.which(name) for name in ("g++", "c++", "clang++")),
+    reason="torch.compile's CPU backend needs a C++ compiler",
+)
+def test_compiled_act_equals_eager_act_fallback_included(nav_checkpoint, reference):
+    eager, compiled = load(nav_checkpoint), load(nav_checkpoint, compiled=True)
+    frames = [as_numpy(frame) for frame in nav_frames(reference[1])]
+    broken = {**frames[0], "observation": np.full(19, np.nan, dtype=np.float32)}
+    huge = {**frames[1], "observation": np.full(19, 1e30, dtype=np.float32)}
+    for sensors in [*frames, broken, huge]:
+        for mode in DEPLOY_MODES:
+            expected, expected_info = eager.act(sensors, mode)
+            action, info = compiled.act(sensors, mode)
+            assert np.isfinite(action).all() and np.abs(action).max() <= 1.0
+            np.testing.assert_allclose(action, expected, atol=1e-5)
+            assert info["fallback"] == expected_info["fallback"]
+            for key in ("policy_loc", "policy_scale", "prior_loc", "prior_scale", "loc", "scale", "prior_share"):
+                np.testing.assert_allclose(info[key], expected_info[key], rtol=1e-5, atol=1e-5, err_msg=key)
+    assert compiled.act(broken)[1]["fallback"] is True

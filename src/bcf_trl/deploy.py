@@ -47,6 +47,7 @@ from tensordict import TensorDict
 
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.compiled import CompiledBCFStep
 from bcf_trl.config import validate_task
 from bcf_trl.envs import make_env
 from bcf_trl.exceptions import CheckpointError, ConfigError
@@ -79,6 +80,11 @@ class DeployedBCF:
             small to gain from threads, and on a loaded machine a parallel
             region waits for a descheduled thread: ``benchmarks/deploy_act.py``
             measured one thread 10x faster on a busy 2-core host.
+        compiled: run the step as one ``torch.compile`` graph
+            (:class:`~bcf_trl.compiled.CompiledBCFStep`): about half the
+            latency on a small CPU, for 10-30 s of compilation here, once, and
+            a C++ compiler on the machine. Values match the eager step to
+            float32 rounding.
 
     Build one with :func:`load` (from a checkpoint), :meth:`from_agent` or :meth:`from_policy`.
     """
@@ -89,6 +95,7 @@ class DeployedBCF:
         sensor_shapes: Mapping[str, tuple[int, ...]],
         seed: int | None = 0,
         single_thread: bool = True,
+        compiled: bool = False,
     ) -> None:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise ConfigError(f"seed: must be an integer >= 0 or None, got {seed!r}")
@@ -109,29 +116,34 @@ class DeployedBCF:
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
+        self.compiled = bool(compiled)
+        self._step = CompiledBCFStep(policy, self._shapes) if compiled else None
 
     # ------------------------------------------------------------ builders
     @classmethod
-    def from_policy(cls, policy: BCFPolicy, env: Any, seed: int | None = 0, single_thread: bool = True) -> DeployedBCF:
+    def from_policy(
+        cls, policy: BCFPolicy, env: Any, seed: int | None = 0, single_thread: bool = True, compiled: bool = False
+    ) -> DeployedBCF:
         """Wraps a BCF policy; the sensor names and shapes come from ``env``'s specs.
 
         Args:
             policy: the policy; its networks and prior are shared, not copied.
             env: an env of the task (batched or not); only its specs are read.
-            seed: see :class:`DeployedBCF`.
-            single_thread: see :class:`DeployedBCF`.
+            seed, single_thread, compiled: see :class:`DeployedBCF`.
 
         Returns:
             The deployment object.
         """
         batch = len(env.batch_size)
         shapes = {name: shape[batch:] for name, shape in _sensor_shapes(env).items()}
-        return cls(policy, shapes, seed=seed, single_thread=single_thread)
+        return cls(policy, shapes, seed=seed, single_thread=single_thread, compiled=compiled)
 
     @classmethod
-    def from_agent(cls, agent: Agent, env: Any, seed: int | None = 0, single_thread: bool = True) -> DeployedBCF:
+    def from_agent(
+        cls, agent: Agent, env: Any, seed: int | None = 0, single_thread: bool = True, compiled: bool = False
+    ) -> DeployedBCF:
         """Wraps an agent built by :func:`~bcf_trl.agent.make_agent` (trained or not); see :meth:`from_policy`."""
-        return cls.from_policy(agent.policy, env, seed=seed, single_thread=single_thread)
+        return cls.from_policy(agent.policy, env, seed=seed, single_thread=single_thread, compiled=compiled)
 
     # ----------------------------------------------------------------- API
     @property
@@ -202,7 +214,11 @@ class DeployedBCF:
         # One BCF pass computes every Gaussian reported in info. The tensor-level
         # call leaves a policy shared with a training run (from_agent) untouched:
         # its mode, its prior's generator and the tensordict's entries.
-        out = self._policy.gaussians(td, mode="bcf", generator=self._generator)
+        if self._step is None:
+            out = self._policy.gaussians(td, mode="bcf", generator=self._generator)
+        else:
+            noise = self._prior.sample_noise(td, self._generator)
+            out = self._step(tensors[OBSERVATION], sensors, noise)
         ensemble, prior = out.ensemble, out.prior
         policy_broken = not ensemble.all_finite
         fallback = policy_broken
@@ -241,6 +257,7 @@ def load(
     env_options: Mapping[str, Any] | None = None,
     seed: int | None = 0,
     single_thread: bool = True,
+    compiled: bool = False,
 ) -> DeployedBCF:
     """Loads a training checkpoint for deployment.
 
@@ -248,15 +265,14 @@ def load(
         checkpoint: a ``checkpoint.pt`` written by training.
         env_options: overrides of the checkpoint's ``env`` options (e.g. the
             deployment's ``velocity_cap`` or ``laser_range``); ``name`` cannot change.
-        seed: see :class:`DeployedBCF`.
-        single_thread: see :class:`DeployedBCF`.
+        seed, single_thread, compiled: see :class:`DeployedBCF`.
 
     Returns:
         The deployment object.
 
     Raises:
         CheckpointError: the file is missing, unreadable or not a bcf_trl checkpoint.
-        ConfigError: a bad ``env_options`` field.
+        ConfigError: a bad ``env_options`` field, or ``compiled`` and torch.compile failed.
     """
     state = load_checkpoint(checkpoint)
     cfg = dict(state["config"])
@@ -276,7 +292,7 @@ def load(
         agent.loss.load_state_dict(state["agent"]["loss"])
     except (KeyError, RuntimeError) as err:
         raise CheckpointError(f"agent: the checkpoint's weights do not fit its configuration ({err})") from err
-    return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread)
+    return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread, compiled=compiled)
 
 
 __all__ = ["DeployedBCF", "load"]

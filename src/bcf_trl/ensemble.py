@@ -207,7 +207,8 @@ class EnsembleGaussians(NamedTuple):
             (over finite members only: a sample with any non-finite member gets
             the mixture of placeholders ``N(0, 1)`` and ``finite`` False).
         finite: ``[*batch, 1]`` bool, True where every member's output is finite.
-        all_finite: ``finite.all()`` as a Python bool (the one host sync of the check).
+        all_finite: ``finite.all()`` as a Python bool (the one host sync of the
+            check), or ``None`` when computed without host syncs (``sync=False``).
     """
 
     ensemble_loc: torch.Tensor
@@ -215,7 +216,7 @@ class EnsembleGaussians(NamedTuple):
     policy_loc: torch.Tensor
     policy_scale: torch.Tensor
     finite: torch.Tensor
-    all_finite: bool
+    all_finite: bool | None
 
     def write(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Sets ``ensemble_loc``, ``ensemble_scale``, ``policy_loc``, ``policy_scale`` and ``policy_finite``."""
@@ -225,6 +226,16 @@ class EnsembleGaussians(NamedTuple):
         tensordict.set("policy_scale", self.policy_scale)
         tensordict.set("policy_finite", self.finite)
         return tensordict
+
+
+def _masked_mixture(loc: torch.Tensor, scale: torch.Tensor, finite: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    # Non-finite members must not poison the mixture: a broken sample gets the
+    # mixture of N(0, 1) placeholders, and the policy replaces it by the prior
+    # (see BCFPolicy).
+    mask = finite.unsqueeze(-1)
+    return mixture_moments_unchecked(
+        torch.where(mask, loc, torch.zeros_like(loc)), torch.where(mask, scale, torch.ones_like(scale)), dim=-2
+    )
 
 
 class EnsembleActor(TensorDictModuleBase):
@@ -249,8 +260,16 @@ class EnsembleActor(TensorDictModuleBase):
         self.in_keys = [observation_key]
         self.out_keys = ["ensemble_loc", "ensemble_scale", "policy_loc", "policy_scale", "policy_finite"]
 
-    def gaussians(self, observation: torch.Tensor) -> EnsembleGaussians:
-        """Every member's Gaussian and their mixture for ``observation`` ``[*batch, obs]``."""
+    def gaussians(self, observation: torch.Tensor, sync: bool = True) -> EnsembleGaussians:
+        """Every member's Gaussian and their mixture for ``observation`` ``[*batch, obs]``.
+
+        Args:
+            observation: ``[*batch, obs]``.
+            sync: check finiteness with one host sync and mask non-finite
+                members only when there are any (eager, the default); ``False``
+                always masks, without syncs, so that the call traces into one
+                ``torch.compile`` graph (same values; ``all_finite`` is ``None``).
+        """
         batch_shape = observation.shape[:-1]
         # Every member reads the same rows: one [M, B, obs] broadcast view, no copy.
         rows = observation.reshape(1, -1, observation.shape[-1]).expand(self.members, -1, -1)
@@ -260,21 +279,16 @@ class EnsembleActor(TensorDictModuleBase):
             scale = scale.transpose(0, 1).reshape(*batch_shape, self.members, -1)
         else:  # one observation (deployment): [M, 1, act] -> [M, act]
             loc, scale = loc.squeeze(1), scale.squeeze(1)
+        # A sample is finite when its members and its moments are: a non-finite
+        # member makes the moments non-finite (NaN and inf survive the mean and
+        # the squares), so the eager check runs on the small moments first;
+        # moments that overflowed from finite members count as broken too.
         policy_loc, policy_scale = mixture_moments_unchecked(loc, scale, dim=-2)
-        # A non-finite member makes its sample's moments non-finite (NaN and inf
-        # survive the mean and the squares), so the check runs on the small
-        # moments; finite moments that overflowed only make it conservative.
         finite = torch.isfinite(policy_loc + policy_scale).all(-1, keepdim=True)
-        all_finite = bool(finite.all())
+        all_finite = bool(finite.all()) if sync else None
         if not all_finite:
-            # Non-finite members must not poison the mixture; the policy replaces
-            # those samples by the prior (see BCFPolicy).
-            members_finite = torch.isfinite(loc + scale).flatten(-2).all(-1, keepdim=True)
-            finite = finite & members_finite
-            mask = finite.unsqueeze(-1)
-            policy_loc, policy_scale = mixture_moments_unchecked(
-                torch.where(mask, loc, torch.zeros_like(loc)), torch.where(mask, scale, torch.ones_like(scale)), dim=-2
-            )
+            finite = finite & torch.isfinite(loc + scale).flatten(-2).all(-1, keepdim=True)
+            policy_loc, policy_scale = _masked_mixture(loc, scale, finite)
         return EnsembleGaussians(loc, scale, policy_loc, policy_scale, finite, all_finite)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -15,11 +15,13 @@ Gaussian; ``fallback`` marks it so that training and deployment can count it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians
@@ -108,7 +110,12 @@ class BCFPolicy(TensorDictModuleBase):
         self._mode = value
 
     def gaussians(
-        self, tensordict: TensorDictBase, mode: str | None = None, generator: torch.Generator | None = None
+        self,
+        tensordict: TensorDictBase,
+        mode: str | None = None,
+        generator: torch.Generator | None = None,
+        noise: Mapping[NestedKey, torch.Tensor] | None = None,
+        sync: bool = True,
     ) -> BCFGaussians:
         """Every Gaussian of one BCF step, on tensors; ``tensordict`` is read, not written.
 
@@ -117,6 +124,10 @@ class BCFPolicy(TensorDictModuleBase):
             mode: ``bcf`` or ``policy`` (default: the policy's mode; ``prior``
                 mode has no Gaussian, see :meth:`forward`).
             generator: the prior's sensor-noise generator for this call (default: its own).
+            noise: the prior's standard-normal draws (see ``ControlPrior.sample_noise``).
+            sync: ``False`` computes the fallback without host syncs (always
+                masking), so that the step traces into one ``torch.compile``
+                graph; the values are the same.
 
         Returns:
             The ensemble's and the prior's Gaussians, and ``loc``/``scale``/
@@ -126,15 +137,15 @@ class BCFPolicy(TensorDictModuleBase):
         mode = self._mode if mode is None else mode
         if mode not in ("bcf", "policy"):
             raise ConfigError(f"mode: gaussians() takes 'bcf' or 'policy', got {mode!r}")
-        ensemble = self.ensemble_actor.gaussians(tensordict.get(self.ensemble_actor.in_keys[0]))
-        prior = self.prior.moments(tensordict, generator)
+        ensemble = self.ensemble_actor.gaussians(tensordict.get(self.ensemble_actor.in_keys[0]), sync=sync)
+        prior = self.prior.moments(tensordict, generator, noise)
         if mode == "bcf":
             loc, scale, share = self.fusion.fuse(ensemble.policy_loc, ensemble.policy_scale, prior.loc, prior.scale)
         else:
             loc, scale = ensemble.policy_loc, ensemble.policy_scale
             share = torch.zeros_like(loc)
         fallback = ~ensemble.finite
-        if not ensemble.all_finite:
+        if not sync or not ensemble.all_finite:
             finite = ensemble.finite
             loc = torch.where(finite, loc, prior_to_presquash(prior.loc, self.prior_space))
             scale = torch.where(finite, scale, prior.scale)

@@ -146,7 +146,25 @@ class ControlPrior(TensorDictModuleBase):
         """The non-zero sensor noise levels, by sensor key."""
         return dict(self._sigma_model)
 
-    def _tiled_noisy_sensors(self, tensordict: TensorDictBase, generator: torch.Generator | None) -> TensorDictBase:
+    def sample_noise(
+        self, tensordict: TensorDictBase, generator: torch.Generator | None = None
+    ) -> dict[NestedKey, torch.Tensor]:
+        """Standard-normal draws ``[N, *batch, *sensor]`` for each noisy sensor, in ``in_keys`` order.
+
+        :meth:`moments` scales them by ``sigma_model``; drawing them apart lets
+        a caller keep the random draw outside a compiled region.
+        """
+        noise = {}
+        for key in self.in_keys:
+            if key in self._sigma_model:
+                clean = tensordict.get(key)
+                shape = (self.num_samples, *clean.shape)
+                noise[key] = torch.randn(shape, generator=generator, dtype=clean.dtype, device=clean.device)
+        return noise
+
+    def _tiled_noisy_sensors(
+        self, tensordict: TensorDictBase, noise: Mapping[NestedKey, torch.Tensor]
+    ) -> TensorDictBase:
         batch = tensordict.batch_size
         tiled = TensorDict(batch_size=[self.num_samples, *batch], device=tensordict.device)
         for key in self.in_keys:
@@ -156,22 +174,30 @@ class ControlPrior(TensorDictModuleBase):
                 # A read-only broadcast view: controllers must not write to their inputs.
                 tiled.set(key, clean.expand(self.num_samples, *clean.shape))
             else:
-                noise = torch.randn((self.num_samples, *clean.shape), generator=generator, dtype=clean.dtype, device=clean.device)
-                tiled.set(key, noise.mul_(_cast_like(sigma, clean)).add_(clean))
+                tiled.set(key, noise[key] * _cast_like(sigma, clean) + clean)
         return tiled
 
-    def moments(self, tensordict: TensorDictBase, generator: torch.Generator | None = None) -> PriorGaussian:
+    def moments(
+        self,
+        tensordict: TensorDictBase,
+        generator: torch.Generator | None = None,
+        noise: Mapping[NestedKey, torch.Tensor] | None = None,
+    ) -> PriorGaussian:
         """The prior's Gaussian for the sensors in ``tensordict`` (read, not written).
 
         Args:
             tensordict: holds ``in_keys``, batch shape ``[*batch]``.
             generator: the sensor noise's generator for this call; ``None``
                 uses the prior's own ``generator``.
+            noise: standard-normal draws from :meth:`sample_noise`, used
+                instead of drawing (``generator`` is then unused).
 
         Returns:
             ``(loc, scale, info)``, ``[*batch, act]`` each and the reduced diagnostics.
         """
-        tiled = self._tiled_noisy_sensors(tensordict, self.generator if generator is None else generator)
+        if noise is None:
+            noise = self.sample_noise(tensordict, self.generator if generator is None else generator)
+        tiled = self._tiled_noisy_sensors(tensordict, noise)
         actions, info = split_controller_output(self.controller(tiled))
         # Mean as first sample plus the mean deviation from it: exact when all
         # samples agree (sigma_model = 0) and better conditioned in float32.
