@@ -288,3 +288,12 @@ def test_compiled_act_equals_eager_act_fallback_included(nav_checkpoint, referen
             for key in ("policy_loc", "policy_scale", "prior_loc", "prior_scale", "loc", "scale", "prior_share"):
                 np.testing.assert_allclose(info[key], expected_info[key], rtol=1e-5, atol=1e-5, err_msg=key)
     assert compiled.act(broken)[1]["fallback"] is True
+
+
+def test_compiled_needs_a_torch_controller():
+    """The Panda's RRMC prior solves a mink QP per sample: the step cannot be traced, and loading says so."""
+    cfg = tiny_config("env=panda", "prior=rrmc")
+    env = make_task_env(cfg, 1)
+    agent = make_agent(cfg, env)
+    with pytest.raises(ConfigError, match=r"^compiled: .*RRMCController"):
+        DeployedBCF.from_agent(agent, env, compiled=True)

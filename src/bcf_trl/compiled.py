@@ -12,8 +12,9 @@ is the eager one. Values match the eager step to float32 rounding
 (``tests/test_deploy.py``).
 
 Compiling needs a C++ compiler (inductor's CPU backend) and takes 5-30 s,
-once per process. Controllers that leave torch (the Panda's mink QP) break
-the graph and gain little.
+once per process. The controller must be written in torch ops, as the
+navigation priors are; one that leaves torch (the Panda's mink QP and numpy
+controllers) cannot be traced, and building the step raises ``ConfigError``.
 
 Only the guards on tensors are kept (``torch.compiler.keep_tensor_guards_unsafe``):
 checking the policy's whole module tree at every call cost a third of the
@@ -94,7 +95,12 @@ class CompiledBCFStep:
             try:
                 self._compiled(observation, tuple(zeros), tuple(noise[key] for key in self._noise_keys))
             except Exception as err:  # inductor raises many types; the message names the cause
-                raise ConfigError(f"compiled: torch.compile failed ({type(err).__name__}: {err})") from err
+                controller = type(self._policy.prior.controller).__name__
+                first_line = str(err).strip().splitlines()[0] if str(err).strip() else ""
+                raise ConfigError(
+                    f"compiled: torch.compile failed on the step with the {controller} prior "
+                    f"(it needs a controller written in torch ops and a C++ compiler): {type(err).__name__}: {first_line}"
+                ) from err
 
     def __call__(
         self,
