@@ -11,8 +11,8 @@ branch); the sensor noise is drawn outside the graph, by the prior's own
 is the eager one. Values match the eager step to float32 rounding
 (``tests/test_deploy.py``).
 
-Compiling needs a C++ compiler (inductor's CPU backend) and takes 5-30 s,
-once per process. The controller must be written in torch ops, as the
+Compiling needs a C++ compiler (inductor's CPU backend) and takes 6-31 s
+here (the longest with an empty compile cache), once per process. The controller must be written in torch ops, as the
 navigation priors are; one that leaves torch (the Panda's mink QP and numpy
 controllers) cannot be traced, and building the step raises ``ConfigError``.
 

@@ -82,7 +82,7 @@ class DeployedBCF:
             measured one thread 10x faster on a busy 2-core host.
         compiled: run the step as one ``torch.compile`` graph
             (:class:`~bcf_trl.compiled.CompiledBCFStep`): about half the
-            latency on a small CPU, for 10-30 s of compilation here, once, and
+            latency on a small CPU, for 6-31 s of compilation here, once, and
             a C++ compiler on the machine. Values match the eager step to
             float32 rounding.
 
