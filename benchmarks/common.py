@@ -23,18 +23,10 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warm
     """Median seconds per call of each function, timed in alternation.
 
     Alternating the candidates spreads the machine's noise (other tenants,
-    frequency changes) evenly over them, so their ratio is meaningful.
+    frequency changes) evenly over them, so their ratio is meaningful. Every
+    call starts with the other candidates' code and data in the caches.
     """
-    for fn in fns.values():
-        for _ in range(warmup):
-            fn()
-    samples: dict[str, list[float]] = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            start = time.perf_counter()
-            fn()
-            samples[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in samples.items()}
+    return block_medians(fns, blocks=repeats, calls=1, warmup=warmup)
 
 
 def block_medians(

@@ -36,7 +36,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
@@ -46,7 +45,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from common import block_medians, interleaved_medians
 
 from bcf_trl.agent import make_agent
-from bcf_trl.deploy import DeployedBCF
+from bcf_trl.deploy import DeployedBCF, frame_sensors
 from bcf_trl.policies import DEPLOY_MODES
 from bcf_trl.training import make_task_env
 
@@ -75,13 +74,6 @@ def episode_frames(env, count: int, seed: int = 0) -> list[TensorDict]:
         if bool(td["done"].any()):
             td = env.reset()
     return frames
-
-
-def as_numpy(frame: TensorDict) -> dict[str, np.ndarray]:
-    """What a robot driver passes to act(): the observation and every raw sensor, by name."""
-    sensors = {"observation": frame["observation"].numpy()}
-    sensors.update({name: value.numpy() for name, value in frame["sensors"].items()})
-    return sensors
 
 
 class Cycle:
@@ -119,7 +111,7 @@ def main() -> None:
     env = make_task_env(cfg, 1)
     agent = make_agent(cfg, env)
     frames = episode_frames(env, FRAMES)
-    robot_inputs = [as_numpy(frame) for frame in frames]
+    robot_inputs = [frame_sensors(frame) for frame in frames]
     default = DeployedBCF.from_agent(agent, env)
     threaded = DeployedBCF.from_agent(agent, env, single_thread=False)
     start = time.perf_counter()

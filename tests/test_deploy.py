@@ -15,7 +15,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.agent import make_agent
 from bcf_trl.checkpoint import load_checkpoint
-from bcf_trl.deploy import DeployedBCF, load
+from bcf_trl.deploy import DeployedBCF, frame_sensors, load
 from bcf_trl.ensemble import EnsembleActor, make_actor_network
 from bcf_trl.exceptions import CheckpointError, ConfigError
 from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
@@ -82,13 +82,6 @@ def nav_frames(env, steps: int = 6, seed: int = 3) -> list[TensorDict]:
     return frames
 
 
-def as_numpy(frame: TensorDict) -> dict[str, np.ndarray]:
-    """What a robot driver passes: the observation and every raw sensor, by name."""
-    sensors = {"observation": frame["observation"].numpy()}
-    sensors.update({name: value.numpy() for name, value in frame["sensors"].items()})
-    return sensors
-
-
 def policy_output(policy, frame: TensorDict, mode: str, seed: int = 0) -> TensorDict:
     """The BCF policy's deterministic output, with the prior noise drawn from ``seed``."""
     policy.prior.generator = torch.Generator().manual_seed(seed)
@@ -107,7 +100,7 @@ def test_act_equals_the_bcf_policy(nav_checkpoint, reference, mode):
     policy, env = reference
     deployed = load(nav_checkpoint)
     for frame in nav_frames(env):
-        action, info = deployed.act(as_numpy(frame), mode)
+        action, info = deployed.act(frame_sensors(frame), mode)
         expected = policy_output(policy, frame, mode)
         assert action.dtype == np.float32 and action.shape == (2,)
         np.testing.assert_allclose(action, expected["action"].numpy(), atol=1e-6)
@@ -123,7 +116,7 @@ def test_act_equals_the_bcf_policy(nav_checkpoint, reference, mode):
 def test_info_holds_the_product_of_the_two_gaussians(nav_checkpoint, reference):
     deployed = load(nav_checkpoint)
     for frame in nav_frames(reference[1], steps=3):
-        _, info = deployed.act(as_numpy(frame))
+        _, info = deployed.act(frame_sensors(frame))
         mu_p, s_p = info["policy_loc"].astype(np.float64), info["policy_scale"].astype(np.float64)
         prior = np.clip(info["prior_loc"].astype(np.float64), -(1 - 1e-3), 1 - 1e-3)
         mu_q, s_q = np.arctanh(prior), info["prior_scale"].astype(np.float64)
@@ -138,7 +131,7 @@ def test_prior_mode_is_the_controller_on_clean_sensors(nav_checkpoint, reference
     controller = make_controller("apf", env)
     deployed = load(nav_checkpoint)
     for frame in nav_frames(env):
-        action, _ = deployed.act(as_numpy(frame), "prior")
+        action, _ = deployed.act(frame_sensors(frame), "prior")
         expected = controller(frame.select(*controller.in_keys))
         np.testing.assert_allclose(action, expected.numpy(), atol=1e-7)
 
@@ -182,7 +175,7 @@ def test_act_is_a_pure_function_of_its_input():
 def test_broken_ensemble_falls_back_to_the_prior(nav_checkpoint, reference):
     frame = nav_frames(reference[1], steps=1)[0]
     deployed = load(nav_checkpoint)
-    sensors = as_numpy(frame)
+    sensors = frame_sensors(frame)
     sensors["observation"] = np.full(19, np.nan, dtype=np.float32)
     for mode in ("bcf", "policy"):
         action, info = deployed.act(sensors, mode)
@@ -194,7 +187,7 @@ def test_broken_ensemble_falls_back_to_the_prior(nav_checkpoint, reference):
 def test_actions_stay_finite_and_bounded_on_extreme_input(nav_checkpoint, reference):
     deployed = load(nav_checkpoint)
     rng = np.random.default_rng(0)
-    template = as_numpy(nav_frames(reference[1], steps=1)[0])
+    template = frame_sensors(nav_frames(reference[1], steps=1)[0])
     for scale in (1.0, 1e3, 1e30):
         sensors = {
             **template,
@@ -209,7 +202,7 @@ def test_actions_stay_finite_and_bounded_on_extreme_input(nav_checkpoint, refere
 
 def test_bad_input_is_named(nav_checkpoint, reference):
     deployed = load(nav_checkpoint)
-    good = as_numpy(nav_frames(reference[1], steps=1)[0])
+    good = frame_sensors(nav_frames(reference[1], steps=1)[0])
     with pytest.raises(ConfigError, match="mode"):
         deployed.act(good, "fused")
     with pytest.raises(ConfigError, match="laser"):
@@ -231,7 +224,7 @@ def test_bad_input_is_named(nav_checkpoint, reference):
 def test_env_options_reach_the_controller(nav_checkpoint, reference):
     """A deployment laser with another beam count changes the accepted laser shape."""
     deployed = load(nav_checkpoint, env_options={"laser_beams": 30})
-    frame = as_numpy(nav_frames(reference[1], steps=1)[0])
+    frame = frame_sensors(nav_frames(reference[1], steps=1)[0])
     with pytest.raises(ConfigError, match=r"laser.*\(30,\)"):
         deployed.act(frame)
     action, _ = deployed.act({**frame, "laser": frame["laser"][::2]})
@@ -248,7 +241,7 @@ def test_panda_from_agent_matches_the_policy():
     deployed = DeployedBCF.from_agent(agent, env)
     env.set_seed(0)
     frame = env.reset()[0]
-    sensors = as_numpy(frame)
+    sensors = frame_sensors(frame)
     assert set(deployed.required) == {"observation", "qpos", "goal_pos"}
     for mode in ("bcf", "policy", "prior"):
         action, info = deployed.act(sensors, mode)
@@ -265,7 +258,7 @@ def test_from_agent_leaves_the_shared_prior_untouched():
     agent = make_agent(cfg, env)
     deployed = DeployedBCF.from_agent(agent, env)
     env.set_seed(0)
-    deployed.act(as_numpy(env.reset()[0]))
+    deployed.act(frame_sensors(env.reset()[0]))
     assert agent.policy.prior.generator is None
 
 
@@ -275,9 +268,11 @@ def test_from_agent_leaves_the_shared_prior_untouched():
 )
 def test_compiled_act_equals_eager_act_fallback_included(nav_checkpoint, reference):
     eager, compiled = load(nav_checkpoint), load(nav_checkpoint, compiled=True)
-    frames = [as_numpy(frame) for frame in nav_frames(reference[1])]
+    frames = [frame_sensors(frame) for frame in nav_frames(reference[1])]
     broken = {**frames[0], "observation": np.full(19, np.nan, dtype=np.float32)}
     huge = {**frames[1], "observation": np.full(19, 1e30, dtype=np.float32)}
+    # 1e-5, not bit equality: inductor's fused kernels (its own cos, atan2, softplus and
+    # summation order) round differently from eager ATen, at float32 precision.
     for sensors in [*frames, broken, huge]:
         for mode in DEPLOY_MODES:
             expected, expected_info = eager.act(sensors, mode)

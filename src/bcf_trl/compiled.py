@@ -58,7 +58,9 @@ class CompiledBCFStep:
         self._sensor_keys = list(prior.in_keys)
         self._names = [key[-1] if isinstance(key, tuple) else key for key in self._sensor_keys]
         self._shapes = {name: tuple(sensor_shapes[name]) for name in [OBSERVATION, *self._names]}
-        self._noise_keys = [key for key in self._sensor_keys if key in prior.sigma_model()]
+        noisy = prior.sigma_model()
+        # The order ControlPrior.sample_noise draws in.
+        self._noise_keys = [key for key in self._sensor_keys if key in noisy]
         self._info_names: list[str] = []
         # The C++ wrapper calls the kernels without a Python frame each (the step: 479 against 531 µs here).
         self._compiled = torch.compile(

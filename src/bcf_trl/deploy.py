@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint
@@ -65,6 +65,20 @@ def _sensor_shapes(env: Any) -> dict[str, tuple[int, ...]]:
         for name, leaf in spec["sensors"].items():
             shapes[name] = tuple(leaf.shape)
     return shapes
+
+
+def frame_sensors(frame: TensorDictBase) -> dict[str, np.ndarray]:
+    """``act``'s input from one unbatched frame of the task env: what a robot driver would pass.
+
+    Args:
+        frame: holds ``observation`` and the ``("sensors", name)`` entries.
+
+    Returns:
+        ``observation`` and every sensor by name, as numpy arrays (views, not copies).
+    """
+    sensors = {OBSERVATION: frame.get(OBSERVATION).numpy()}
+    sensors.update({name: value.numpy() for name, value in frame.get("sensors").items()})
+    return sensors
 
 
 class DeployedBCF:
@@ -116,7 +130,6 @@ class DeployedBCF:
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
-        self.compiled = bool(compiled)
         self._step = CompiledBCFStep(policy, self._shapes) if compiled else None
 
     # ------------------------------------------------------------ builders
@@ -146,6 +159,11 @@ class DeployedBCF:
         return cls.from_policy(agent.policy, env, seed=seed, single_thread=single_thread, compiled=compiled)
 
     # ----------------------------------------------------------------- API
+    @property
+    def compiled(self) -> bool:
+        """Whether ``act`` runs the ``torch.compile``d step."""
+        return self._step is not None
+
     @property
     def sensor_names(self) -> list[str]:
         """Every name ``act`` accepts (``observation`` and the task's sensors)."""
@@ -295,4 +313,4 @@ def load(
     return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread, compiled=compiled)
 
 
-__all__ = ["DeployedBCF", "load"]
+__all__ = ["DeployedBCF", "frame_sensors", "load"]
