@@ -43,8 +43,8 @@ class ConstantController:
 def make_policy(locs, scales, prior_scale=0.05, prior_space="atanh", mode="bcf"):
     members = len(locs)
     actor = EnsembleActor(FixedHead(locs, scales), members)
-    prior = ControlPrior(ConstantController(), sigma_d=prior_scale, sigma_model=0.0, num_samples=4)
-    return BCFPolicy(actor, prior, prior_space=prior_space, mode=mode)
+    prior = ControlPrior(ConstantController(), sigma_d=prior_scale, sigma_model=0.0, num_samples=4, space=prior_space)
+    return BCFPolicy(actor, prior, mode=mode)
 
 
 def observation(batch=(3,)):

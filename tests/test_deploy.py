@@ -106,7 +106,7 @@ def test_act_equals_the_bcf_policy(nav_checkpoint, reference, mode):
         np.testing.assert_allclose(action, expected["action"].numpy(), atol=1e-6)
         assert info["fallback"] is False
         if mode != "prior":
-            for key in ("policy_loc", "policy_scale", "prior_loc", "prior_scale"):
+            for key in ("policy_loc", "policy_scale", "prior_loc", "prior_scale", "prior_presquash_loc", "prior_presquash_scale"):
                 np.testing.assert_allclose(info[key], expected[key].numpy(), rtol=1e-5, atol=1e-6, err_msg=key)
         if mode == "bcf":
             for key in ("loc", "scale", "prior_share"):
@@ -118,8 +118,8 @@ def test_info_holds_the_product_of_the_two_gaussians(nav_checkpoint, reference):
     for frame in nav_frames(reference[1], steps=3):
         _, info = deployed.act(frame_sensors(frame))
         mu_p, s_p = info["policy_loc"].astype(np.float64), info["policy_scale"].astype(np.float64)
-        prior = np.clip(info["prior_loc"].astype(np.float64), -(1 - 1e-3), 1 - 1e-3)
-        mu_q, s_q = np.arctanh(prior), info["prior_scale"].astype(np.float64)
+        mu_q = info["prior_presquash_loc"].astype(np.float64)
+        s_q = info["prior_presquash_scale"].astype(np.float64)
         var = 1.0 / (1.0 / s_p**2 + 1.0 / s_q**2)
         np.testing.assert_allclose(info["scale"], np.sqrt(var), rtol=1e-5)
         np.testing.assert_allclose(info["loc"], var * (mu_p / s_p**2 + mu_q / s_q**2), rtol=1e-5, atol=1e-6)

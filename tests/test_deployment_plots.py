@@ -75,6 +75,8 @@ def synthetic_rollout() -> TensorDict:
             "policy_scale": torch.arange(20, dtype=torch.float32).reshape(2, 5, 2) / 10 + 0.1,
             "prior_loc": torch.tensor([0.5, 1.0]).expand(2, 5, 2).clone(),
             "prior_scale": torch.full((2, 5, 2), 0.5),
+            "prior_presquash_loc": torch.tensor([0.6, 2.0]).expand(2, 5, 2).clone(),
+            "prior_presquash_scale": torch.full((2, 5, 2), 0.5),
             ("next", "done"): done,
         },
         batch_size=[2, 5],
@@ -89,13 +91,11 @@ def test_episode_end_and_std_follow_the_done_flags():
     np.testing.assert_allclose(policy_std(rollout, 0, 2), scales[0, :3].mean(-1), rtol=1e-6)
 
 
-@pytest.mark.parametrize("prior_space", ["atanh", "raw"])
-def test_step_gaussians_are_the_product_of_experts(prior_space):
+def test_step_gaussians_are_the_product_of_experts():
     rollout = synthetic_rollout()
-    gaussians = step_gaussians(rollout, 1, 3, prior_space)
+    gaussians = step_gaussians(rollout, 1, 3)
     mu_p, s_p = np.array([0.2, -0.4]), np.array([1.6, 1.7]) + 0.1
-    prior = np.array([0.5, 1.0])
-    mu_q = np.arctanh(np.clip(prior, -(1 - 1e-3), 1 - 1e-3)) if prior_space == "atanh" else prior
+    mu_q = np.array([0.6, 2.0])  # the prior's Gaussian where it is fused
     var = 1 / (1 / s_p**2 + 1 / 0.25)
     np.testing.assert_allclose(gaussians["prior"][0], mu_q, rtol=1e-5)
     np.testing.assert_allclose(gaussians["policy"][1], s_p, rtol=1e-5)

@@ -141,26 +141,28 @@ def test_mixture_moments_accurate_in_float32_when_mean_dominates():
     torch.testing.assert_close(scale.double(), ref_var.sqrt(), rtol=1e-2, atol=0)
 
 
-def test_fusion_module_prior_space():
-    module = FusionModule("atanh")
+def test_fusion_module_fuses_the_prior_in_its_presquash_space():
+    module = FusionModule()
     from tensordict import TensorDict
 
     td = TensorDict(
         {
             "policy_loc": torch.tensor([0.2]),
             "policy_scale": torch.tensor([1.0]),
-            "prior_loc": torch.tensor([0.5]),
-            "prior_scale": torch.tensor([1.0]),
+            "prior_presquash_loc": torch.tensor([0.5]),
+            "prior_presquash_scale": torch.tensor([1.0]),
         },
         [],
     )
     module(td)
-    assert td["loc"].item() == pytest.approx((0.2 + np.arctanh(0.5)) / 2, rel=1e-6)
+    assert td["loc"].item() == pytest.approx((0.2 + 0.5) / 2, rel=1e-6)
     assert td["scale"].item() == pytest.approx(np.sqrt(0.5), rel=1e-6)
     assert td["prior_share"].item() == pytest.approx(0.5, rel=1e-6)
     assert prior_to_presquash(torch.tensor([1.0]), "atanh").isfinite().all()
+    assert prior_to_presquash(torch.tensor([0.5]), "atanh").item() == pytest.approx(np.arctanh(0.5), rel=1e-6)
+    assert prior_to_presquash(torch.tensor([0.5]), "raw").item() == 0.5
     with pytest.raises(ValueError, match="prior_space"):
-        FusionModule("tanh")
+        prior_to_presquash(torch.tensor([0.5]), "tanh")
 
 
 @settings(max_examples=200, deadline=None)

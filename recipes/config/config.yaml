@@ -20,7 +20,10 @@ members: 10                # M, ensemble size
 sigma_d: ${prior.sigma_d}  # std floor of the control prior (action units), scalar or one per action
 sigma_model: ${prior.sigma_model}  # sensor-noise std of the Monte-Carlo prior (sensor units)
 mc_samples: 32             # N, Monte-Carlo samples of the prior
-prior_space: atanh         # atanh: fuse in the policy's pre-squash space; raw: as the original code
+prior_space: atanh         # where the prior's Gaussian is fused with the policy (bcf_trl.fusion.prior_presquash_gaussian):
+                           #   atanh: moments of atanh of the Monte-Carlo actions, sigma_d mapped by the delta method
+                           #   delta: atanh of the mean action, its std (floored at sigma_d) / (1 - a^2)
+                           #   atanh_mean: atanh of the mean action, std unchanged; raw: as the original code
 
 network:
   actor_hidden: [256, 256]
@@ -34,6 +37,8 @@ optim:
   gamma: 0.99
   polyak: 0.995
   alpha_init: 1.0
+  target_entropy: null     # of each member's tanh-Gaussian; null: -|A| (SAC's heuristic); the original code used -7 on nav
+  n_steps: 1               # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
   warmup_frames: 1000      # frames collected before the first update
   loss_function: l2
 

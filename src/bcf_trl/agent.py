@@ -50,7 +50,13 @@ def sensor_noise(cfg: Mapping[str, Any]) -> float | dict:
 def make_prior(cfg: Mapping[str, Any], env: EnvBase) -> ControlPrior:
     """The Monte-Carlo control prior of ``cfg.prior`` for ``env``."""
     controller = make_controller(cfg["prior"]["name"], env, **dict(cfg["prior"].get("options") or {}))
-    return ControlPrior(controller, sigma_d=cfg["sigma_d"], sigma_model=sensor_noise(cfg), num_samples=cfg["mc_samples"])
+    return ControlPrior(
+        controller,
+        sigma_d=cfg["sigma_d"],
+        sigma_model=sensor_noise(cfg),
+        num_samples=cfg["mc_samples"],
+        space=cfg["prior_space"],
+    )
 
 
 def make_optimiser(params, lr: float) -> torch.optim.Optimizer:
@@ -74,9 +80,7 @@ def make_agent(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     actor_network = make_actor_network(
         members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
     )
-    policy = BCFPolicy(
-        EnsembleActor(actor_network, members), make_prior(cfg, env), prior_space=cfg["prior_space"], mode="bcf"
-    )
+    policy = BCFPolicy(EnsembleActor(actor_network, members), make_prior(cfg, env), mode="bcf")
     optim = cfg["optim"]
     loss = EnsembleSACLoss(
         make_ensemble_actor(actor_network, unbatched_spec),
@@ -85,6 +89,7 @@ def make_agent(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
         action_spec=unbatched_spec,
         alpha_init=optim["alpha_init"],
         loss_function=optim["loss_function"],
+        target_entropy="auto" if optim.get("target_entropy") is None else float(optim["target_entropy"]),
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
     return Agent(

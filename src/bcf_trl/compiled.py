@@ -81,7 +81,8 @@ class CompiledBCFStep:
         ensemble, prior = out.ensemble, out.prior
         flat = (
             ensemble.ensemble_loc, ensemble.ensemble_scale, ensemble.policy_loc, ensemble.policy_scale,
-            ensemble.finite, prior.loc, prior.scale, out.loc, out.scale, out.prior_share, out.fallback,
+            ensemble.finite, prior.loc, prior.scale, prior.presquash_loc, prior.presquash_scale,
+            out.loc, out.scale, out.prior_share, out.fallback,
         )  # fmt: skip
         return flat + tuple(prior.info[name] for name in sorted(prior.info))
 
@@ -120,10 +121,12 @@ class CompiledBCFStep:
                 tuple(sensors[name] for name in self._names),
                 tuple(noise[key] for key in self._noise_keys),
             )
-        ens_loc, ens_scale, policy_loc, policy_scale, finite, prior_loc, prior_scale, loc, scale, share, fallback = flat[:11]
-        info = dict(zip(self._info_names, flat[11:]))
+        ens_loc, ens_scale, policy_loc, policy_scale, finite = flat[:5]
+        prior_loc, prior_scale, presquash_loc, presquash_scale, loc, scale, share, fallback = flat[5:13]
+        info = dict(zip(self._info_names, flat[13:]))
         ensemble = EnsembleGaussians(ens_loc, ens_scale, policy_loc, policy_scale, finite, bool(finite.all()))
-        return BCFGaussians(ensemble, PriorGaussian(prior_loc, prior_scale, info), loc, scale, share, fallback)
+        prior = PriorGaussian(prior_loc, prior_scale, info, presquash_loc, presquash_scale)
+        return BCFGaussians(ensemble, prior, loc, scale, share, fallback)
 
 
 __all__ = ["CompiledBCFStep"]

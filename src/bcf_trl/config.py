@@ -115,6 +115,9 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     _number(cfg, "optim.gamma", 0.0, 1.0)
     _number(cfg, "optim.polyak", 0.0, 1.0, low_open=False, high_open=True)
     _number(cfg, "optim.alpha_init", 0.0)
+    if _get(cfg, "optim.target_entropy") is not None:
+        _number(cfg, "optim.target_entropy", float("-inf"), low_open=True)
+    _integer(cfg, "optim.n_steps", 1)
     _integer(cfg, "optim.warmup_frames", 0)
     _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))
     size = _integer(cfg, "buffer.size", 1)

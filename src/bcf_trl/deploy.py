@@ -200,7 +200,8 @@ class DeployedBCF:
             ``(action, info)``: the action, float32 ``[act]``, finite, in [-1, 1];
             ``info`` with ``policy_loc``, ``policy_scale`` (the ensemble,
             pre-squash; NaN when its output is not finite), ``prior_loc``, ``prior_scale`` (the prior's action
-            statistics), ``loc``, ``scale`` (the fused Gaussian, pre-squash),
+            statistics), ``prior_presquash_loc``, ``prior_presquash_scale`` (the prior's Gaussian
+            where it is fused), ``loc``, ``scale`` (the fused Gaussian, pre-squash),
             ``prior_share`` (the prior's share of the fused precision), each
             float32 ``[act]``; ``fallback`` (bool) and ``prior_info`` (the
             controller's diagnostics, e.g. an IK ``no_solution`` flag).
@@ -261,6 +262,8 @@ class DeployedBCF:
             "policy_scale": policy_scale.numpy(),
             "prior_loc": prior.loc.numpy(),
             "prior_scale": prior.scale.numpy(),
+            "prior_presquash_loc": prior.presquash_loc.numpy(),
+            "prior_presquash_scale": prior.presquash_scale.numpy(),
             "loc": out.loc.numpy(),
             "scale": out.scale.numpy(),
             "prior_share": out.prior_share.numpy(),

@@ -30,7 +30,7 @@ import torch  # noqa: E402
 from tensordict import TensorDictBase  # noqa: E402
 
 from bcf_trl.exceptions import ConfigError  # noqa: E402
-from bcf_trl.fusion import fuse_gaussians, prior_to_presquash  # noqa: E402
+from bcf_trl.fusion import fuse_gaussians  # noqa: E402
 from bcf_trl.plotting import MODE_COLOURS  # noqa: E402
 
 MAX_EPISODES = 3
@@ -52,11 +52,11 @@ def policy_std(rollout: TensorDictBase, episode: int, end: int) -> np.ndarray:
     return rollout.get("policy_scale")[episode, : end + 1].mean(-1).numpy()
 
 
-def step_gaussians(rollout: TensorDictBase, episode: int, step: int, prior_space: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def step_gaussians(rollout: TensorDictBase, episode: int, step: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The policy's, the prior's and the fused pre-squash Gaussians at one step, each ``(loc, scale)`` of ``[act]``."""
     td = rollout[episode, step]
     policy = (td.get("policy_loc"), td.get("policy_scale"))
-    prior = (prior_to_presquash(td.get("prior_loc"), prior_space), td.get("prior_scale"))
+    prior = (td.get("prior_presquash_loc"), td.get("prior_presquash_scale"))
     fused = fuse_gaussians(torch.stack([policy[0], prior[0]]), torch.stack([policy[1], prior[1]]))
     return {name: (loc.numpy(), scale.numpy()) for name, (loc, scale) in (("policy", policy), ("prior", prior), ("fused", fused))}
 
@@ -85,7 +85,7 @@ def _positions(rollout: TensorDictBase, episode: int, end: int) -> np.ndarray:
     return torch.cat([before, after]).numpy()
 
 
-def plot_nav_episode(env: Any, rollouts: Mapping[str, TensorDictBase], episode: int, prior_space: str, path: Path) -> Path:
+def plot_nav_episode(env: Any, rollouts: Mapping[str, TensorDictBase], episode: int, path: Path) -> Path:
     """The office-map figure for one navigation episode (see the module docstring)."""
     from bcf_trl.envs.navigation.plot import plot_trajectory
 
@@ -135,7 +135,7 @@ def plot_nav_episode(env: Any, rollouts: Mapping[str, TensorDictBase], episode: 
     outcome = "collision" if collided else ("goal reached" if reached else "goal not reached")
     ax.set_title(f"episode {episode}: {mode}, {steps} steps, {outcome}")
     for index, (name, step) in enumerate(points.items()):
-        gaussians = step_gaussians(rollout, episode, step, prior_space)
+        gaussians = step_gaussians(rollout, episode, step)
         for dim, action_name in enumerate(NAV_ACTIONS):
             sub = fig.add_subplot(grid[1, 2 * index + dim])
             _draw_gaussians(sub, gaussians, dim, f"{name}: {action_name}\nstep {step}, policy std {std[step]:.2f}")
@@ -204,7 +204,7 @@ def plot_deployment(env: Any, policy: Any, rollouts: Mapping[str, TensorDictBase
 
     Args:
         env: the evaluation env the rollouts came from (its arena layouts and constants).
-        policy: the BCF policy that was evaluated (its ``prior_space``).
+        policy: the BCF policy that was evaluated.
         rollouts: ``{mode: rollout}`` from :func:`~bcf_trl.evaluation.evaluate_modes`.
         run_dir: the folder the PNGs are written to.
 
@@ -223,9 +223,8 @@ def plot_deployment(env: Any, policy: Any, rollouts: Mapping[str, TensorDictBase
     if name == "nav":
         if not ({"bcf", "policy"} & set(rollouts)):
             return []
-        prior_space = getattr(policy, "prior_space", "atanh")
         for episode in range(episodes):
-            paths.append(plot_nav_episode(env, rollouts, episode, prior_space, run_dir / f"deployment_nav_episode{episode}.png"))
+            paths.append(plot_nav_episode(env, rollouts, episode, run_dir / f"deployment_nav_episode{episode}.png"))
     elif name == "panda":
         for episode in range(episodes):
             paths.append(plot_panda_goal(env, rollouts, episode, run_dir / f"deployment_panda_goal{episode}.png"))

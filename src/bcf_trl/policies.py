@@ -26,7 +26,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 
 from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians
 from bcf_trl.exceptions import ConfigError
-from bcf_trl.fusion import FusionModule, prior_to_presquash
+from bcf_trl.fusion import FusionModule
 from bcf_trl.priors.base import ControlPrior, PriorGaussian
 
 DEPLOY_MODES = ("bcf", "policy", "prior")
@@ -65,8 +65,8 @@ class BCFPolicy(TensorDictModuleBase):
 
     Args:
         ensemble_actor: computes ``ensemble_*`` and ``policy_loc/policy_scale``.
-        prior: the Monte-Carlo control prior, writes ``prior_loc/prior_scale``.
-        prior_space: where the prior's mean enters the fusion (``atanh`` or ``raw``).
+        prior: the Monte-Carlo control prior, writes ``prior_loc/prior_scale`` and its
+            Gaussian in the fusion space (its ``space``, ``prior_space`` here).
         mode: deploy mode, one of ``bcf``, ``policy``, ``prior``.
 
     Writes ``action`` (always finite, in [-1, 1]), ``loc``/``scale`` (the
@@ -79,14 +79,12 @@ class BCFPolicy(TensorDictModuleBase):
         self,
         ensemble_actor: EnsembleActor,
         prior: ControlPrior,
-        prior_space: str = "atanh",
         mode: str = "bcf",
     ) -> None:
         super().__init__()
         self.ensemble_actor = ensemble_actor
         self.prior = prior
-        self.fusion = FusionModule(prior_space)
-        self.prior_space = prior_space
+        self.fusion = FusionModule()
         self.mode = mode
         self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
         self.out_keys = [
@@ -98,6 +96,11 @@ class BCFPolicy(TensorDictModuleBase):
             "fallback",
             "action",
         ]
+
+    @property
+    def prior_space(self) -> str:
+        """Where the prior's Gaussian is fused (the prior's ``space``)."""
+        return self.prior.space
 
     @property
     def mode(self) -> str:
@@ -140,15 +143,17 @@ class BCFPolicy(TensorDictModuleBase):
         ensemble = self.ensemble_actor.gaussians(tensordict.get(self.ensemble_actor.in_keys[0]), sync=sync)
         prior = self.prior.moments(tensordict, generator, noise)
         if mode == "bcf":
-            loc, scale, share = self.fusion.fuse(ensemble.policy_loc, ensemble.policy_scale, prior.loc, prior.scale)
+            loc, scale, share = self.fusion.fuse(
+                ensemble.policy_loc, ensemble.policy_scale, prior.presquash_loc, prior.presquash_scale
+            )
         else:
             loc, scale = ensemble.policy_loc, ensemble.policy_scale
             share = torch.zeros_like(loc)
         fallback = ~ensemble.finite
         if not sync or not ensemble.all_finite:
             finite = ensemble.finite
-            loc = torch.where(finite, loc, prior_to_presquash(prior.loc, self.prior_space))
-            scale = torch.where(finite, scale, prior.scale)
+            loc = torch.where(finite, loc, prior.presquash_loc)
+            scale = torch.where(finite, scale, prior.presquash_scale)
             share = torch.where(finite, share, torch.ones_like(share))
         return BCFGaussians(ensemble, prior, loc, scale, share, fallback)
 

@@ -39,6 +39,7 @@ from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
+from bcf_trl.returns import n_step_transitions
 
 # What the loss reads; the rest of the policy's output is diagnostics.
 TRANSITION_KEYS = [
@@ -135,6 +136,9 @@ class Trainer:
         self.last_checkpoint_frames = -1
         self.total_frames = int(collector_cfg["total_frames"])
         self.frames_per_batch = int(collector_cfg["frames_per_batch"])
+        self.n_steps = int(cfg["optim"]["n_steps"])
+        # TD0 discounts the bootstrap by gamma ** steps_to_next_obs when the transition holds it.
+        self.transition_keys = TRANSITION_KEYS + (["steps_to_next_obs"] if self.n_steps > 1 else [])
         self._stop_requested = False
         self._resume_rng: dict[str, Any] | None = None
         self._diagnostics: dict[str, float] = {}
@@ -284,7 +288,8 @@ class Trainer:
             while self.frames < self.total_frames and not self._stop_requested:
                 data = next(iterator)
                 flat = data.reshape(-1)
-                self.buffer.extend(flat.select(*TRANSITION_KEYS))
+                transitions = n_step_transitions(data, cfg["optim"]["gamma"], self.n_steps)
+                self.buffer.extend(transitions.reshape(-1).select(*self.transition_keys))
                 self.frames += flat.numel()
                 bar.update(flat.numel())
                 self._record_batch(flat)

@@ -19,6 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from bcf_trl.exceptions import ConfigError
+from bcf_trl.fusion import PRIOR_SPACES, prior_presquash_gaussian
 
 ControllerOutput = Union[torch.Tensor, tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
 ScaleLike = Union[float, Sequence[float], torch.Tensor]
@@ -73,17 +74,30 @@ def _cast_like(tensor: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
 
 
 class PriorGaussian(NamedTuple):
-    """The control prior's Gaussian: ``loc``, ``scale`` ``[*batch, act]`` and the
-    controller's diagnostics reduced over the samples (flags OR-ed, numbers averaged)."""
+    """The control prior's Gaussian.
+
+    Attributes:
+        loc, scale: ``[*batch, act]`` the mean action (in [-1, 1]) and its std
+            floored at sigma_d, in action units.
+        info: the controller's diagnostics reduced over the samples (flags
+            OR-ed, numbers averaged).
+        presquash_loc, presquash_scale: ``[*batch, act]`` the same Gaussian in
+            the space where it is fused with the policy (``ControlPrior.space``).
+    """
 
     loc: torch.Tensor
     scale: torch.Tensor
     info: dict[str, torch.Tensor]
+    presquash_loc: torch.Tensor
+    presquash_scale: torch.Tensor
 
     def write(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Sets ``prior_loc``, ``prior_scale`` and ``("prior_info", name)`` for each diagnostic."""
+        """Sets ``prior_loc``, ``prior_scale``, ``prior_presquash_loc``, ``prior_presquash_scale``
+        and ``("prior_info", name)`` for each diagnostic."""
         tensordict.set("prior_loc", self.loc)
         tensordict.set("prior_scale", self.scale)
+        tensordict.set("prior_presquash_loc", self.presquash_loc)
+        tensordict.set("prior_presquash_scale", self.presquash_scale)
         for name, value in self.info.items():
             tensordict.set(("prior_info", name), value)
         return tensordict
@@ -101,8 +115,12 @@ class ControlPrior(TensorDictModuleBase):
             broadcastable to that sensor's last dimension (>= 0).
         num_samples: N, the number of Monte-Carlo samples (>= 1).
         generator: optional torch generator for the sensor noise.
+        space: where the Gaussian is fused with the policy, one of
+            ``bcf_trl.fusion.PRIOR_SPACES`` (see ``prior_presquash_gaussian``);
+            ``sigma_d`` is always in action units.
 
-    Reads ``controller.in_keys``; writes ``prior_loc`` and ``prior_scale`` and,
+    Reads ``controller.in_keys``; writes ``prior_loc`` and ``prior_scale`` (action
+    units), ``prior_presquash_loc`` and ``prior_presquash_scale`` (fusion space) and,
     when the controller reports diagnostics, ``("prior_info", name)`` (boolean
     flags are OR-ed over the samples, numbers averaged).
     """
@@ -114,13 +132,17 @@ class ControlPrior(TensorDictModuleBase):
         sigma_model: ScaleLike | Mapping[NestedKey, ScaleLike] = 0.0,
         num_samples: int = 32,
         generator: torch.Generator | None = None,
+        space: str = "atanh",
     ) -> None:
         super().__init__()
+        if space not in PRIOR_SPACES:
+            raise ConfigError(f"prior_space: unknown value {space!r}; choose one of {list(PRIOR_SPACES)}")
+        self.space = space
         if not isinstance(num_samples, int) or isinstance(num_samples, bool) or num_samples < 1:
             raise ConfigError(f"mc_samples: must be an integer >= 1, got {num_samples!r}")
         self.controller = controller
         self.in_keys = list(controller.in_keys)
-        self.out_keys = ["prior_loc", "prior_scale"]
+        self.out_keys = ["prior_loc", "prior_scale", "prior_presquash_loc", "prior_presquash_scale"]
         self.num_samples = num_samples
         self.generator = generator
         sigma_d_tensor = _as_positive_tensor("sigma_d", sigma_d, allow_zero=False)
@@ -204,11 +226,13 @@ class ControlPrior(TensorDictModuleBase):
         anchor = actions[0]
         loc = (actions - anchor).mean(0).add_(anchor)
         std = (actions - loc).square_().mean(0).sqrt_()  # N^-1 normalisation, as in the paper
-        scale = torch.maximum(std, _cast_like(self.sigma_d, std))  # broadcasts a scalar or per-action floor
+        sigma_d = _cast_like(self.sigma_d, std)  # a scalar or per-action floor, broadcast
+        scale = torch.maximum(std, sigma_d)
+        presquash_loc, presquash_scale = prior_presquash_gaussian(actions, loc, std, sigma_d, self.space)
         reduced = {
             name: value.any(0) if value.dtype == torch.bool else value.float().mean(0) for name, value in info.items()
         }
-        return PriorGaussian(loc, scale, reduced)
+        return PriorGaussian(loc, scale, reduced, presquash_loc, presquash_scale)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self.moments(tensordict).write(tensordict)
