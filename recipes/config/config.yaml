@@ -57,6 +57,7 @@ eval:
   episodes: 10             # one batched world per episode
   seed: 12345              # the same evaluation episodes at every evaluation and for every mode
   modes: [policy, bcf, prior]
+  critic_diagnostics: true # log Q against Monte-Carlo returns on the evaluation episodes (bcf_trl.diagnostics)
 
 checkpoint_every: 3000     # frames; also written at exit and on SIGINT / SIGTERM
 

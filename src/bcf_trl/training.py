@@ -35,6 +35,7 @@ from tqdm import tqdm
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
 from bcf_trl.config import validate_training
+from bcf_trl.diagnostics import critic_diagnostics
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.metrics_log import MetricsCSV
@@ -257,8 +258,16 @@ class Trainer:
     def _evaluate_and_log(self) -> dict[str, dict[str, Any]]:
         # The final evaluation's rollouts feed the deployment figures.
         final = self.frames >= self.total_frames
-        summaries, rollouts = self.evaluate(keep_rollouts=final and self.cfg.get("plot", True))
-        self._log({f"eval/{mode}/{k}": v for mode, s in summaries.items() for k, v in s.items() if isinstance(v, (int, float))})
+        diagnose = bool(self.cfg["eval"].get("critic_diagnostics", False))
+        summaries, rollouts = self.evaluate(keep_rollouts=diagnose or (final and self.cfg.get("plot", True)))
+        row = {f"eval/{mode}/{k}": v for mode, s in summaries.items() for k, v in s.items() if isinstance(v, (int, float))}
+        if diagnose:
+            for mode, rollout in rollouts.items():
+                stats = critic_diagnostics(self.agent.loss, self.agent.policy.ensemble_actor, rollout, self.cfg["optim"]["gamma"])
+                row.update({f"diag/{mode}/{k}": v for k, v in stats.items()})
+        if not (final and self.cfg.get("plot", True)):
+            rollouts = {}
+        self._log(row)
         self._last_eval = (self.frames, summaries, rollouts)
         return summaries
 
