@@ -1,7 +1,9 @@
-"""Control priors and the controllers they wrap, constructed by name."""
+"""Control priors and the controllers they wrap, constructed by name; a user's own joins them with
+:func:`register_controller`."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from torchrl.envs import EnvBase
@@ -9,7 +11,17 @@ from torchrl.envs import EnvBase
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.priors.base import Controller, ControlPrior, split_controller_output
 
+# Prior name -> the env it drives.
 PRIOR_NAMES = {"apf": "nav", "p": "nav", "random": "nav", "rrmc": "panda", "mmc": "panda"}
+_REGISTERED: dict[str, Callable[..., Controller]] = {}
+
+
+def register_controller(name: str, env_name: str, factory: Callable[..., Controller]) -> None:
+    """Makes ``prior.name=name`` build ``factory(env, **options)`` for ``env.name=env_name``."""
+    if name in PRIOR_NAMES:
+        raise ConfigError(f"prior: {name!r} is already registered")
+    PRIOR_NAMES[name] = env_name
+    _REGISTERED[name] = factory
 
 
 def make_controller(name: str, env: EnvBase, **options: Any) -> Controller:
@@ -26,6 +38,8 @@ def make_controller(name: str, env: EnvBase, **options: Any) -> Controller:
     env_name = getattr(env, "env_name", None)
     if env_name is not None and env_name != PRIOR_NAMES[name]:
         raise ConfigError(f"prior: {name!r} is a prior for env={PRIOR_NAMES[name]}, not env={env_name}")
+    if name in _REGISTERED:
+        return _REGISTERED[name](env, **options)
     if PRIOR_NAMES[name] == "nav":
         from bcf_trl.priors import navigation as module
     else:
@@ -33,4 +47,4 @@ def make_controller(name: str, env: EnvBase, **options: Any) -> Controller:
     return module.CONTROLLERS[name].from_env(env, **options)
 
 
-__all__ = ["PRIOR_NAMES", "Controller", "ControlPrior", "make_controller", "split_controller_output"]
+__all__ = ["PRIOR_NAMES", "Controller", "ControlPrior", "make_controller", "register_controller", "split_controller_output"]
