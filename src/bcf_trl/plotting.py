@@ -53,3 +53,44 @@ def plot_learning_curve(metrics_csv: str | Path, out_png: str | Path, title: str
     fig.savefig(out_png, dpi=100)
     plt.close(fig)
     return out_png
+
+
+DIAGNOSTIC_PANELS = (
+    ("critic on BCF episodes: Q (solid) and return (dashed)", ("diag/bcf/q_mean", "diag/bcf/return_mean")),
+    ("Q at the policy's action minus Q at the executed one", ("diag/bcf/q_policy_gain",)),
+    ("members' Q spread at the policy's action", ("diag/bcf/q_policy_member_std",)),
+    ("training: prior share (solid), policy std (dashed)", ("train/prior_share", "train/policy_scale")),
+    ("evaluation success: bcf (solid), policy alone (dashed)", ("eval/bcf/success_rate", "eval/policy/success_rate")),
+)
+
+
+def plot_critic_diagnostics(runs: dict[str, str | Path], out_png: str | Path) -> Path:
+    """The learning diagnostics of several runs side by side, against frames.
+
+    Args:
+        runs: label -> metrics.csv of a run trained with ``eval.critic_diagnostics=true``.
+        out_png: the figure.
+
+    Each panel draws one colour per run; where a panel holds two metrics, the
+    second is dashed.
+    """
+    fig, axes = plt.subplots(1, len(DIAGNOSTIC_PANELS), figsize=(4.2 * len(DIAGNOSTIC_PANELS), 3.8))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for (label, path), colour in zip(runs.items(), colours * (1 + len(runs) // len(colours))):
+        rows = read_metrics(path)
+        for ax, (title, keys) in zip(axes, DIAGNOSTIC_PANELS):
+            for key, style in zip(keys, ("-", "--")):
+                points = [(r["frames"], r[key]) for r in rows if key in r and not math.isnan(r[key])]
+                if points:
+                    ax.plot(*zip(*points), style, color=colour, marker="o" if key.startswith(("eval", "diag")) else None,
+                            ms=3, label=label if style == "-" else None)
+            ax.set_title(title, fontsize=9)
+            ax.set_xlabel("frames")
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=90)
+    plt.close(fig)
+    return out_png
