@@ -157,3 +157,28 @@ def test_wrong_batch_shape_and_bad_members():
         loss(batch((3, 8), seed=0))
     with pytest.raises(ConfigError, match="members"):
         EnsembleSACLoss(None, None, members=0)
+
+
+def test_behaviour_term_adds_the_scale_free_td3_bc_penalty():
+    # Same weights, same reparameterisation noise: the actor losses differ by exactly
+    # w * mean_b|Q_m| * mean_b ||tanh(mu_m(s)) - a||^2 per member, recomputed here by hand.
+    members, weight = 3, 0.4
+    plain = ensemble_sac(members)
+    regularised = EnsembleSACLoss(plain.actor_network, plain.qvalue_network, members=members, bc_weight=weight, action_spec=SPEC, alpha_init=0.7)
+    regularised.load_state_dict(plain.state_dict())
+    regularised.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
+    td = batch((members, 16), 5)
+    torch.manual_seed(0)
+    base, _ = plain.actor_loss(td.clone())
+    torch.manual_seed(0)
+    with_bc, _ = regularised.actor_loss(td.clone())
+    torch.manual_seed(0)
+    with plain.actor_network_params.to_module(plain.actor_network):
+        dist = plain.actor_network.get_dist(td.clone())
+        action = dist.rsample()
+    q = torch.stack([plain._vmap_qnetworkN0(td.clone().set("action", action), plain.qvalue_network_params)["state_action_value"]]).squeeze(0)
+    q_scale = q.min(0)[0].squeeze(-1).abs().mean(-1, keepdim=True)
+    penalty = weight * q_scale * (torch.tanh(dist.loc) - td["action"]).square().mean(-1)
+    torch.testing.assert_close(with_bc - base, penalty, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ConfigError, match="bc_weight"):
+        EnsembleSACLoss(plain.actor_network, plain.qvalue_network, members=members, bc_weight=-1.0, action_spec=SPEC)

@@ -38,6 +38,7 @@ optim:
   polyak: 0.995
   alpha_init: 1.0
   target_entropy: null     # of each member's tanh-Gaussian; null: -|A| (SAC's heuristic); the original code used -7 on nav
+  bc_weight: 0.0           # behaviour term of each member's actor toward the executed action (0: plain SAC; losses.py)
   n_steps: 1               # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
   warmup_frames: 1000      # frames collected before the first update
   loss_function: l2

@@ -86,6 +86,7 @@ def make_agent(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
         make_ensemble_actor(actor_network, unbatched_spec),
         make_ensemble_critic(members, obs_dim, action_dim, tuple(network["critic_hidden"])),
         members=members,
+        bc_weight=float(optim.get("bc_weight", 0.0)),
         action_spec=unbatched_spec,
         alpha_init=optim["alpha_init"],
         loss_function=optim["loss_function"],

@@ -118,6 +118,7 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     if _get(cfg, "optim.target_entropy") is not None:
         _number(cfg, "optim.target_entropy", float("-inf"), low_open=True)
     _integer(cfg, "optim.n_steps", 1)
+    _number(cfg, "optim.bc_weight", 0.0, low_open=False)
     _integer(cfg, "optim.warmup_frames", 0)
     _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))
     size = _integer(cfg, "buffer.size", 1)

@@ -33,6 +33,9 @@ class EnsembleSACLoss(SACLoss):
             (:func:`bcf_trl.ensemble.make_ensemble_actor`).
         qvalue_network: an ensemble Q network (:func:`bcf_trl.ensemble.make_ensemble_critic`).
         members: ``M``.
+        bc_weight: weight of a behaviour term that keeps each member's mean
+            action near the executed one, ``bc_weight * mean|Q| * ||tanh(mu(s)) - a||^2``
+            (the scale-free form of TD3+BC; 0 turns it off, the plain SAC actor loss).
         **kwargs: forwarded to ``SACLoss`` (``loss_function``, ``alpha_init``,
             ``action_spec``, ``target_entropy``...). ``reduction`` is fixed:
             mean over each member's batch, sum over members.
@@ -47,10 +50,13 @@ class EnsembleSACLoss(SACLoss):
         actor_network: ProbabilisticTensorDictSequential,
         qvalue_network: TensorDictModule,
         members: int,
+        bc_weight: float = 0.0,
         **kwargs,
     ) -> None:
         if members < 1:
             raise ConfigError(f"members: must be >= 1, got {members}")
+        if not bc_weight >= 0:
+            raise ConfigError(f"optim.bc_weight: must be >= 0, got {bc_weight}")
         if "reduction" in kwargs:
             raise ConfigError("reduction: fixed by EnsembleSACLoss (mean over B, sum over members)")
         kwargs.setdefault("loss_function", "l2")
@@ -62,6 +68,7 @@ class EnsembleSACLoss(SACLoss):
             **kwargs,
         )
         self.members = members
+        self.bc_weight = float(bc_weight)
         log_alpha = torch.full((members, 1), math.log(float(self.alpha_init)), device=self.log_alpha.device)
         if self.fixed_alpha:
             self.register_buffer("log_alpha", log_alpha)
@@ -94,9 +101,29 @@ class EnsembleSACLoss(SACLoss):
             return self.value_estimator.value_estimate(tensordict).squeeze(-1)
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        loss, metadata = super().actor_loss(tensordict)
-        self._member_entropy = -metadata["log_prob"].mean(-1)
-        return loss, metadata
+        if not self.bc_weight:
+            loss, metadata = super().actor_loss(tensordict)
+            self._member_entropy = -metadata["log_prob"].mean(-1)
+            return loss, metadata
+        # SACLoss.actor_loss with the behaviour term: the members' actors otherwise climb
+        # their own critics' extrapolation to actions the buffer never held, disagree
+        # there, and the mixture's std keeps the prior in charge (docs/RESULTS.md).
+        with set_exploration_type(ExplorationType.RANDOM), self.actor_network_params.to_module(
+            self.actor_network, preserve_module_state=False
+        ):
+            dist = self.actor_network.get_dist(tensordict)
+            action, log_prob = compute_rsample_log_prob(dist)
+        td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False)
+        td_q.set(self.tensor_keys.action, action)
+        td_q = self._vmap_qnetworkN0(td_q, self._cached_detached_qvalue_params)
+        min_q = td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1)  # [M, B]
+        mean_action = torch.tanh(dist.loc)
+        executed = tensordict.get(self.tensor_keys.action)
+        q_scale = min_q.detach().abs().mean(-1, keepdim=True)
+        behaviour = (mean_action - executed).square().mean(-1)
+        loss = self._alpha * log_prob - min_q + self.bc_weight * q_scale * behaviour
+        self._member_entropy = -log_prob.detach().mean(-1)
+        return loss, {"log_prob": log_prob.detach()}
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._check_batch(tensordict)
