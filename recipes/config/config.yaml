@@ -20,10 +20,10 @@ members: 10                # M, ensemble size
 sigma_d: ${prior.sigma_d}  # std floor of the control prior (action units), scalar or one per action
 sigma_model: ${prior.sigma_model}  # sensor-noise std of the Monte-Carlo prior (sensor units)
 mc_samples: 32             # N, Monte-Carlo samples of the prior
-prior_space: atanh         # where the prior's Gaussian is fused with the policy (bcf_trl.fusion.prior_presquash_gaussian):
+prior_space: atanh_mean    # where the prior's Gaussian is fused with the policy (README, bcf_trl.fusion.prior_presquash_gaussian):
+                           #   atanh_mean: atanh of the mean action, its std (floored at sigma_d) used as is
                            #   atanh: moments of atanh of the Monte-Carlo actions, sigma_d mapped by the delta method
-                           #   delta: atanh of the mean action, its std (floored at sigma_d) / (1 - a^2)
-                           #   atanh_mean: atanh of the mean action, std unchanged; raw: as the original code
+                           #   delta: atanh of the mean action, its floored std / (1 - a^2); raw: as the original code
 
 network:
   actor_hidden: [256, 256]

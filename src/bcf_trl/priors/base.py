@@ -132,7 +132,7 @@ class ControlPrior(TensorDictModuleBase):
         sigma_model: ScaleLike | Mapping[NestedKey, ScaleLike] = 0.0,
         num_samples: int = 32,
         generator: torch.Generator | None = None,
-        space: str = "atanh",
+        space: str = "atanh_mean",
     ) -> None:
         super().__init__()
         if space not in PRIOR_SPACES:
