@@ -40,7 +40,7 @@ class ConstantController:
         return PRIOR_ACTION.expand(*td.batch_size, 2).clone()
 
 
-def make_policy(locs, scales, prior_scale=0.05, prior_space="atanh", mode="bcf"):
+def make_policy(locs, scales, prior_scale=0.05, prior_space="atanh_mean", mode="bcf"):
     members = len(locs)
     actor = EnsembleActor(FixedHead(locs, scales), members)
     prior = ControlPrior(ConstantController(), sigma_d=prior_scale, sigma_model=0.0, num_samples=4, space=prior_space)
