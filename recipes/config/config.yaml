@@ -32,14 +32,17 @@ network:
 
 optim:
   batch_size: 100          # per member: each update draws [members, batch_size]
-  utd: 0.25                # gradient updates per collected frame
+  utd: 1.0                 # gradient updates per collected frame (each member, its own batch), as the paper's code
   lr: 1.0e-3
   gamma: 0.99
   polyak: 0.995
   alpha_init: 1.0
-  target_entropy: null     # of each member's tanh-Gaussian; null: -|A| (SAC's heuristic); the original code used -7 on nav
-  bc_weight: 0.0           # behaviour term of each member's actor toward the executed action (0: plain SAC; losses.py)
-  n_steps: 1               # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
+  target_entropy: -7.0     # of each member's tanh-Gaussian; null: -|A| (SAC's heuristic). -7 is the original code's
+                           # value on nav (members certain enough to take over from the prior) and -|A| on panda
+  bc_weight: 0.4           # behaviour term of each member's actor toward the executed action, TD3+BC's form and
+                           # weight (1 / 2.5); 0: the plain SAC actor loss. Without it the members climb their own
+                           # critics' extrapolation, disagree, and never take over (docs/RESULTS.md, "Making BCF learn")
+  n_steps: 10              # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
   warmup_frames: 1000      # frames collected before the first update
   loss_function: l2
 
