@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import mink
 import numpy as np
 import pytest
 import torch
@@ -219,3 +220,49 @@ def test_prior_only_success_and_manipulability(region: dict) -> None:
     assert mmc["success_rate"] >= rrmc["success_rate"]
     assert mmc["manipulability_mean"] > rrmc["manipulability_mean"]
     assert rrmc["collision_rate"] == 0.0 and rrmc["joint_limit_rate"] == 0.0
+
+
+def test_rrmc_closed_form_equals_minks_qp_per_sample(env) -> None:
+    """The batched closed form gives mink's QP answer, sample by sample, including where a limit is active."""
+    rng = np.random.default_rng(5)
+    # Tiled configurations (the Monte-Carlo prior's case), free ones, and ones with the
+    # base joint just inside its limit margin asked to turn further (an active limit).
+    shared = np.repeat(np.clip(Q_READY + rng.uniform(-0.5, 0.5, 7), Q_MIN + 0.2, Q_MAX - 0.2)[None], 16, 0)
+    free = np.clip(Q_READY + rng.uniform(-0.8, 0.8, size=(16, 7)), Q_MIN + 0.1, Q_MAX - 0.1)
+    at_limit = Q_READY + rng.uniform(-0.2, 0.2, size=(16, 7))
+    at_limit[:, 0] = Q_MAX[0] - 0.05 - rng.uniform(0.0, 0.005, 16)
+    q = np.concatenate([shared, free, at_limit])
+    flange = np.stack([dh_flange(qi)[:3, 3] for qi in q])
+    goal = flange + rng.normal(scale=0.3, size=flange.shape)
+    turn = 0.3  # rad about the base axis, in the direction of the base joint's upper limit
+    rotation = np.array([[math.cos(turn), -math.sin(turn), 0.0], [math.sin(turn), math.cos(turn), 0.0], [0.0, 0.0, 1.0]])
+    goal[32:] = flange[32:] @ rotation.T
+    fast = RRMCController.from_env(env)
+    reference = RRMCController.from_env(env, closed_form=False)
+    qp_calls = []
+    solve_qp = fast._solve_qp
+    fast._solve_qp = lambda *args: qp_calls.append(1) or solve_qp(*args)
+    qdot, no_solution = fast.joint_velocities(q, goal)
+    expected = np.zeros_like(q)
+    for k in range(len(q)):  # mink's own solve, one QP per sample, independent of the closed form
+        reference.configuration.update(q[k])
+        pose = reference.configuration.get_transform_frame_to_world(reference.task.frame_name, "site")
+        error = servo_error(pose.translation()[None], goal[k][None], reference.keepout_radius)
+        velocity = 2.0 * error[0]
+        velocity *= min(1.0, 0.25 / max(np.linalg.norm(velocity), 1e-12))
+        reference.task.set_target(mink.SE3.from_rotation_and_translation(pose.rotation(), pose.translation() + velocity * env.control_dt))
+        expected[k] = mink.solve_ik(
+            reference.configuration, [reference.task], env.control_dt, "daqp", damping=1e-4, limits=reference.limits
+        )
+    assert not no_solution.any()
+    assert 0 < len(qp_calls) < len(q), "some samples must need the QP (an active limit), most must not"
+    np.testing.assert_allclose(qdot, expected, atol=1e-6)
+    # The public path (sensors in, actions out) agrees with the per-sample QP controller too.
+    action, _ = fast(_sensors(q, goal))
+    reference_action, _ = reference(_sensors(q, goal))
+    np.testing.assert_allclose(action.numpy(), reference_action.numpy(), atol=1e-6)
+
+
+def test_rrmc_closed_form_option_is_checked(env) -> None:
+    with pytest.raises(ConfigError, match="^closed_form: "):
+        RRMCController.from_env(env, closed_form="yes")

@@ -7,6 +7,7 @@ options:
   max_ee_speed: 0.25    # m/s, cap on the commanded flange speed
   keepout_radius: 0.25  # m, the servo path goes around the base column inside this radius
   solver: daqp          # qpsolvers backend
+  closed_form: true     # unconstrained samples in closed form (the QP's answer); false: mink's QP for every sample
   damping: 1.0e-4       # Levenberg-Marquardt damping of the IK QP
   limit_margin: 0.05    # rad kept from the joint limits
   noise_keys: [goal_pos]

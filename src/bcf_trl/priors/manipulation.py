@@ -184,6 +184,17 @@ class RRMCController(_ReachController):
     (the env's velocity scale), solved by ``mink.solve_ik``. When the QP has no
     solution the command is zero and the ``no_solution`` flag is raised.
 
+    With ``closed_form`` (the default) a batch is solved without a QP solver
+    wherever the QP reduces to a closed form: the objective is mink's own
+    (``H = W^T W + damping I``, ``c = -W^T e`` from the task's weighted residual),
+    and when no limit constraint is active the strictly convex QP's minimiser is
+    the unconstrained one, ``-H^-1 c``, one batched 7x7 solve for all samples.
+    A sample whose closed-form answer violates a configuration or velocity limit
+    (``G dq > h + 1e-9``) is re-solved by ``mink.solve_ik``, so every answer is
+    the QP's. Samples that share a joint configuration (the Monte-Carlo prior's
+    tiled copies of one frame when only the goal is noised) share one forward
+    kinematics and one set of limit rows.
+
     Args:
         velocity_scale: rad/s that action 1 means, per joint (from the env).
         dt: control period (s), the QP's integration step.
@@ -196,7 +207,13 @@ class RRMCController(_ReachController):
             the position task alone constrains only 3 of 7 joints).
         limit_margin: distance (rad) kept from the joint limits.
         noise_keys: the sensors ("qpos", "goal_pos") a Monte-Carlo prior perturbs.
+        closed_form: solve unconstrained samples in closed form (same answers
+            as the QP); False solves every sample with mink's QP.
     """
+
+    # Slack on G dq <= h before a closed-form answer counts as violating a limit
+    # (rad): the QP solver's own feasibility tolerance is of this order.
+    LIMIT_TOLERANCE = 1e-9
 
     def __init__(
         self,
@@ -209,8 +226,12 @@ class RRMCController(_ReachController):
         damping: float = 1e-4,
         limit_margin: float = 0.05,
         noise_keys: Sequence[str] = ("goal_pos",),
+        closed_form: bool = True,
     ) -> None:
         super().__init__(velocity_scale, dt, gain, max_ee_speed, keepout_radius, noise_keys)
+        if not isinstance(closed_form, bool):
+            raise ConfigError(f"closed_form: expected true or false, got {closed_form!r}")
+        self.closed_form = closed_form
         if solver not in qpsolvers.available_solvers:
             raise ConfigError(f"solver: {solver!r} is not installed; available: {qpsolvers.available_solvers}")
         self.solver = solver
@@ -229,22 +250,80 @@ class RRMCController(_ReachController):
         """Builds the controller for a Panda env (velocity scale, control period) with ``options``."""
         return cls(**cls._env_constants(env), **options)
 
+    def _servo_targets(self, goals: np.ndarray) -> list[mink.SE3]:
+        """The frame task's targets at the current configuration: this period's servo steps toward ``goals`` [S, 3]."""
+        pose = self.configuration.get_transform_frame_to_world(EE_SITE, "site")
+        rotation, position = pose.rotation(), pose.translation()
+        steps = self._servo_step(np.broadcast_to(position, goals.shape), goals)
+        # Keep the current orientation in the target so the SE(3) error is pure translation.
+        return [mink.SE3.from_rotation_and_translation(rotation, position + step) for step in steps]
+
+    def _solve_qp(self, q: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
+        """One sample through mink's QP: joint velocities [7], or None when the QP has no solution."""
+        self.configuration.update(q)
+        self.task.set_target(self._servo_targets(goal[None])[0])
+        try:
+            return mink.solve_ik(self.configuration, [self.task], self.dt, self.solver, damping=self.damping, limits=self.limits)
+        except mink.NoSolutionFound:
+            return None
+
+    def _solve_closed_form(self, q: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Samples sharing one configuration ``q`` [7], goals [S, 3]: (joint velocities [S, 7], solved [S]).
+
+        ``solved`` is False where the unconstrained minimiser violates a limit;
+        those rows are left for the QP.
+        """
+        self.configuration.update(q)
+        nv = self.configuration.model.nv
+        weighted_jacobians, objectives = np.zeros((len(goals), 6, nv)), np.zeros((len(goals), nv))
+        mu = np.zeros(len(goals))
+        for k, target in enumerate(self._servo_targets(goals)):
+            self.task.set_target(target)
+            weighted_jacobians[k], weighted_error, mu[k] = self.task.compute_qp_residual(self.configuration)
+            objectives[k] = weighted_error @ weighted_jacobians[k]  # -c
+        # mink's objective: H = W^T W + (damping + mu) I, c = -W^T e (mink.solve_ik._compute_qp_objective).
+        hessians = np.swapaxes(weighted_jacobians, -1, -2) @ weighted_jacobians
+        hessians += (self.damping + mu)[:, None, None] * np.eye(nv)
+        delta_q = np.linalg.solve(hessians, objectives[..., None])[..., 0]
+        rows = [limit.compute_qp_inequalities(self.configuration, self.dt) for limit in self.limits]
+        rows = [(g, h) for g, h in rows if g is not None]
+        solved = np.all(np.isfinite(delta_q), axis=-1)
+        for g, h in rows:
+            solved &= np.all(delta_q @ g.T <= h + self.LIMIT_TOLERANCE, axis=-1)
+        return delta_q / self.dt, solved
+
+    def joint_velocities(self, q: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The QP's joint velocities for a batch.
+
+        Args:
+            q: [B, 7] joint positions.
+            goal: [B, 3] goal positions in the base frame.
+
+        Returns:
+            ``(qdot, no_solution)``: [B, 7] joint velocities (rad/s, zero where
+            the QP has no solution) and the [B] flags of those samples.
+        """
+        qdot = np.zeros_like(q)
+        pending = np.ones(len(q), dtype=bool)
+        if self.closed_form and len(q):
+            configurations, group = np.unique(q, axis=0, return_inverse=True)
+            for index, configuration in enumerate(configurations):
+                members = np.flatnonzero(group.reshape(-1) == index)
+                velocities, solved = self._solve_closed_form(configuration, goal[members])
+                qdot[members[solved]] = velocities[solved]
+                pending[members[solved]] = False
+        no_solution = np.zeros(len(q), dtype=bool)
+        for k in np.flatnonzero(pending):  # a limit is active: mink's QP, one sample at a time
+            velocity = self._solve_qp(q[k], goal[k])
+            if velocity is None:
+                no_solution[k] = True
+            else:
+                qdot[k] = velocity
+        return qdot, no_solution
+
     def __call__(self, sensors: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         q, goal, batch = self._read(sensors)
-        qdot = np.zeros_like(q)
-        no_solution = np.zeros(len(q), dtype=bool)
-        for k in range(len(q)):  # one QP per sample: mink solves one configuration at a time
-            self.configuration.update(q[k])
-            pose = self.configuration.get_transform_frame_to_world(EE_SITE, "site")
-            step = self._servo_step(pose.translation()[None], goal[k][None])[0]
-            # Keep the current orientation in the target so the SE(3) error is pure translation.
-            self.task.set_target(mink.SE3.from_rotation_and_translation(pose.rotation(), pose.translation() + step))
-            try:
-                qdot[k] = mink.solve_ik(
-                    self.configuration, [self.task], self.dt, self.solver, damping=self.damping, limits=self.limits
-                )
-            except mink.NoSolutionFound:
-                no_solution[k] = True
+        qdot, no_solution = self.joint_velocities(q, goal)
         like = sensors.get(QPOS_KEY)
         flags = torch.as_tensor(no_solution, device=like.device).reshape(batch)
         return self._to_action(qdot, batch, like), {"no_solution": flags}
