@@ -36,6 +36,9 @@ optim:
   alpha_init: 1.0
   warmup_frames: 1000      # frames collected before the first update
   loss_function: l2
+  precision: fp32          # bf16: the networks' matrix products in bfloat16 during updates (fp32 master
+                           # weights, losses and targets); needs AMX-BF16 / AVX512-BF16, else fp32 with a warning
+  compile: false           # torch.compile the loss forward+backward (fp32: same numbers; slower here, see RESULTS)
 
 buffer:
   size: 1000000

@@ -117,6 +117,10 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     _number(cfg, "optim.alpha_init", 0.0)
     _integer(cfg, "optim.warmup_frames", 0)
     _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))
+    if "precision" in cfg["optim"]:
+        _choice(cfg, "optim.precision", ("fp32", "bf16"))
+    if not isinstance(cfg["optim"].get("compile", False), bool):
+        raise ConfigError(f"optim.compile: expected true or false, got {cfg['optim']['compile']!r}")
     size = _integer(cfg, "buffer.size", 1)
     if size < batch:
         raise ConfigError(f"buffer.size: must be >= optim.batch_size ({batch}), got {size}")

@@ -127,6 +127,9 @@ class GaussianParamExtractor(NormalParamExtractor):
         mapping = self.scale_mapping
         self._floats = (float(mapping.bias), float(mapping.min_val), float(self.scale_lb))
         self._constants: dict[tuple[torch.dtype, torch.device], tuple[torch.Tensor, ...]] = {}
+        # The common case filled now: a dict that changes on the first call would
+        # make torch.compile trace a compiled update twice.
+        self._constants[(torch.float32, torch.device("cpu"))] = tuple(torch.tensor(v) for v in self._floats)
 
     def forward(self, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
         tensor, *others = tensors

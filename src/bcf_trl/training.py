@@ -39,6 +39,7 @@ from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
+from bcf_trl.update import UpdateStep
 
 # What the loss reads; the rest of the policy's output is diagnostics.
 TRANSITION_KEYS = [
@@ -129,6 +130,8 @@ class Trainer:
         self.train_env = make_task_env(cfg, collector_cfg["env_batch"])
         self.eval_env = make_task_env(cfg, cfg["eval"]["episodes"])
         self.agent: Agent = make_agent(cfg, self.train_env)
+        agent = self.agent
+        self.update_step = UpdateStep.from_config(cfg["optim"], agent.loss, agent.optimiser, agent.target_updater)
         self.buffer = make_replay_buffer(cfg, self.run_dir)
         self.frames = 0
         self.updates = 0
@@ -203,21 +206,15 @@ class Trainer:
     # --------------------------------------------------------------- training
     def _update(self, count: int) -> dict[str, float]:
         members, batch = self.cfg["members"], self.cfg["optim"]["batch_size"]
-        agent = self.agent
-        totals: dict[str, float] = {}
+        outs = []
         for _ in range(count):
             sample = self.buffer.sample(members * batch).reshape(members, batch)
-            out = agent.loss(sample)
-            total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-            agent.optimiser.zero_grad(set_to_none=True)
-            total.backward()
-            agent.optimiser.step()
-            agent.target_updater.step()
+            outs.append(self.update_step.step(sample))
             self.updates += 1
-            for key in ("loss_actor", "loss_qvalue", "loss_alpha"):
-                totals[key] = totals.get(key, 0.0) + float(out[key].detach()) / count
-            totals["alpha_mean"] = float(out["alpha"].mean())
-            totals["entropy_mean"] = float(out["entropy"].mean())
+        # One conversion to Python numbers per call, not one per update and entry.
+        totals = {key: float(torch.stack([out[key] for out in outs]).mean()) for key in ("loss_actor", "loss_qvalue", "loss_alpha")}
+        totals["alpha_mean"] = float(outs[-1]["alpha"].mean())
+        totals["entropy_mean"] = float(outs[-1]["entropy"].mean())
         return totals
 
     def _record_batch(self, data: TensorDictBase) -> None:
