@@ -15,10 +15,10 @@ from torchrl.modules import MLP, TanhModule, ValueOperator
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 import bcf_trl.update as update_module
-from bcf_trl.ensemble import make_actor_network, make_ensemble_actor, make_ensemble_critic
+from bcf_trl.ensemble import EnsembleLinear, make_actor_network, make_ensemble_actor, make_ensemble_critic
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.losses import EnsembleSACLoss
-from bcf_trl.update import UpdateStep, fast_bf16_available
+from bcf_trl.update import UpdateStep, fast_bf16_available, parameterised_layers
 
 MEMBERS, OBS, ACT, HIDDEN, B = 2, 6, 3, (32, 32), 16
 SPEC = Bounded(-1.0, 1.0, (ACT,))
@@ -105,6 +105,9 @@ def test_bf16_multiplies_in_bf16_and_keeps_fp32_everywhere_else() -> None:
     ref_step = UpdateStep(ref_loss, torch.optim.Adam(ref_loss.parameters(), lr=1e-2, fused=True), SoftUpdate(ref_loss, tau=0.05))
     step = UpdateStep(loss, optimiser, updater, precision="bf16")
     assert step.precision == "bf16"
+    # The layers that multiply, each once: three per network (actor, critic), nothing of the loss's own.
+    layers = parameterised_layers(loss)
+    assert len(layers) == 6 and all(isinstance(layer, EnsembleLinear) for layer in layers)
     data = batch((MEMBERS, B), seed=0)
     with _MatmulDtypes() as seen:
         torch.manual_seed(1)

@@ -37,6 +37,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
+from torchrl.objectives.value import ValueEstimatorBase
 
 from bcf_trl.exceptions import ConfigError
 
@@ -58,11 +59,13 @@ def fast_bf16_available() -> bool:
 
 
 def loss_networks(loss: nn.Module) -> list[nn.Module]:
-    """The networks a TorchRL loss evaluates: its registered submodules and the
-    modules it holds outside ``_modules`` (``LossModule`` keeps ``actor_network``,
-    ``qvalue_network``... as plain attributes and swaps their parameters in)."""
+    """The networks a TorchRL loss evaluates: the modules it holds outside
+    ``_modules`` (``LossModule`` keeps ``actor_network``, ``qvalue_network``... as
+    plain attributes and swaps their parameters in) and its registered
+    submodules, less its parameter containers and value estimator."""
     held = [value for value in vars(loss).values() if isinstance(value, nn.Module)]
-    return [loss, *held]
+    registered = [m for m in loss.children() if not isinstance(m, (TensorDictBase, ValueEstimatorBase))]
+    return [*held, *registered]
 
 
 def parameterised_layers(loss: nn.Module) -> list[nn.Module]:
@@ -71,8 +74,6 @@ def parameterised_layers(loss: nn.Module) -> list[nn.Module]:
     layers: dict[int, nn.Module] = {}
     for network in loss_networks(loss):
         for module in network.modules():
-            if module is loss:
-                continue
             owns = any(True for _ in module.parameters(recurse=False)) or any(True for _ in module.buffers(recurse=False))
             if owns and not isinstance(module, TensorDictBase):
                 layers[id(module)] = module
