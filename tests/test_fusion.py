@@ -64,6 +64,39 @@ def test_weights_reproduce_mcf_weighted_product(mu_prior, s_prior, mu_pi, s_pi, 
     assert scale.item() == pytest.approx(sigma, rel=1e-8)
 
 
+@pytest.mark.parametrize("dim", [0, 1])
+def test_one_dimensional_weights_gate_the_experts_when_k_equals_the_action_size(dim):
+    # Two experts, two actions (navigation): [alpha, 1 - alpha] must weigh the
+    # experts along dim, not the two actions along the last dimension.
+    g = torch.Generator().manual_seed(0)
+    prior_loc, policy_loc = torch.randn(5, 2, generator=g, dtype=torch.float64), torch.randn(5, 2, generator=g, dtype=torch.float64)
+    prior_scale, policy_scale = (torch.rand(5, 2, generator=g, dtype=torch.float64) + 0.1 for _ in range(2))
+    alpha = 0.3
+    w_prior, w_pi = alpha / prior_scale.square(), (1 - alpha) / policy_scale.square()
+    expected_loc = (w_prior * prior_loc + w_pi * policy_loc) / (w_prior + w_pi)
+    expected_scale = (w_prior + w_pi).rsqrt()
+    stack = (lambda a, b: torch.stack([a, b], dim=dim))
+    loc, scale = fuse_gaussians(
+        stack(prior_loc, policy_loc), stack(prior_scale, policy_scale), weights=torch.tensor([alpha, 1 - alpha], dtype=torch.float64), dim=dim
+    )
+    assert torch.allclose(loc, expected_loc, rtol=1e-12) and torch.allclose(scale, expected_scale, rtol=1e-12)
+    # alpha = 1 and alpha = 0 select one expert's Gaussian exactly.
+    for weights, (want_loc, want_scale) in (([1.0, 0.0], (prior_loc, prior_scale)), ([0.0, 1.0], (policy_loc, policy_scale))):
+        loc, scale = fuse_gaussians(stack(prior_loc, policy_loc), stack(prior_scale, policy_scale), weights=torch.tensor(weights), dim=dim)
+        assert torch.allclose(loc, want_loc, rtol=1e-12) and torch.allclose(scale, want_scale, rtol=1e-12)
+
+
+def test_weights_of_the_wrong_length_or_shape_are_rejected():
+    locs, scales = torch.zeros(2, 4, 3), torch.ones(2, 4, 3)
+    with pytest.raises(ValueError, match="length 3"):
+        fuse_gaussians(locs, scales, weights=torch.ones(3))
+    with pytest.raises(ValueError, match="broadcast"):
+        fuse_gaussians(locs, scales, weights=torch.ones(2, 2))
+    # Full-shape weights keep broadcasting as before.
+    loc, _ = fuse_gaussians(locs, scales, weights=torch.ones(2, 1, 3))
+    assert loc.shape == (4, 3)
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.tuples(locs_st, st.floats(-6.0, 6.0)), min_size=2, max_size=6))
 def test_finite_in_float32_for_scales_from_1e_minus6_to_1e6(experts):

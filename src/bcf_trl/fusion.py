@@ -43,9 +43,11 @@ def fuse_gaussians(
     Args:
         locs: expert means stacked along ``dim``.
         scales: expert standard deviations, same shape as ``locs``, all > 0.
-        weights: optional non-negative precision weights broadcastable to
-            ``locs`` (MCF's gate: ``(alpha, 1 - alpha)``); ``None`` means 1 each.
-            Along ``dim`` at least one weight must be positive.
+        weights: optional non-negative precision weights: a 1-D tensor of
+            length K weighs the K experts along ``dim`` (MCF's gate:
+            ``(alpha, 1 - alpha)``, whatever the other dimensions); any other
+            shape must broadcast to ``locs``. ``None`` means 1 each. Along
+            ``dim`` at least one weight must be positive.
         dim: the expert dimension.
 
     Returns:
@@ -60,6 +62,13 @@ def fuse_gaussians(
     relative_precision = torch.exp(-2.0 * (log_scales - min_log_scale))
     if weights is not None:
         weights = torch.as_tensor(weights, dtype=locs.dtype, device=locs.device)
+        if weights.ndim == 1 and locs.ndim > 1:
+            # One weight per expert: lay it along the expert dimension. Left to
+            # plain broadcasting it would line up with the last (action)
+            # dimension and gate actions instead of experts whenever K == act.
+            if weights.shape[0] != locs.shape[dim]:
+                raise ValueError(f"weights of length {weights.shape[0]} do not match the {locs.shape[dim]} experts along dim={dim}")
+            weights = weights.reshape([-1 if d == dim else 1 for d in range(locs.ndim)])
         try:
             weights = torch.broadcast_to(weights, locs.shape)
         except RuntimeError as err:
