@@ -1,5 +1,6 @@
-# Bayesian Controller Fusion on top of ensemble SAC (DESIGN §2). Every
-# hyper-parameter of the method lives here; override any of them from the
+# Bayesian Controller Fusion on top of ensemble SAC (DESIGN §2), and the
+# baselines of algo/ (algo=sac|residual|kl|corerl|mcf|ibrl). Every shared
+# hyper-parameter lives here, each algorithm's own in algo/<name>.yaml; override any of them from the
 # command line, e.g. `python recipes/bcf_sac.py env=panda members=5 sigma_d=0.8`.
 defaults:
   - env: nav
@@ -16,7 +17,7 @@ progress: true             # tqdm bar
 plot: true                 # deployment figures of the final evaluation in the run folder
 
 # --- BCF (DESIGN §2)
-members: 10                # M, ensemble size
+members: ${algo.members}   # M, ensemble size (algo/bcf.yaml: 10; the single-agent baselines: 1)
 sigma_d: ${prior.sigma_d}  # std floor of the control prior (action units), scalar or one per action
 sigma_model: ${prior.sigma_model}  # sensor-noise std of the Monte-Carlo prior (sensor units)
 mc_samples: 32             # N, Monte-Carlo samples of the prior
@@ -35,6 +36,7 @@ optim:
   polyak: 0.995
   alpha_init: 1.0
   warmup_frames: 1000      # frames collected before the first update
+  random_frames: ${algo.random_frames}  # frames of uniform random actions first (sac: 1000, the others: 0)
   loss_function: l2
 
 buffer:
@@ -51,7 +53,7 @@ eval:
   every_frames: 3000
   episodes: 10             # one batched world per episode
   seed: 12345              # the same evaluation episodes at every evaluation and for every mode
-  modes: [policy, bcf, prior]
+  modes: ${algo.eval_modes}  # bcf: [policy, bcf, prior]; the baselines: [policy, prior]
 
 checkpoint_every: 3000     # frames; also written at exit and on SIGINT / SIGTERM
 

@@ -1,35 +1,81 @@
-"""Builds the BCF agent from a configuration: networks, prior, policy, loss, optimiser.
+"""The agent the Trainer runs, and its builder: the algorithm named by ``cfg.algo.name``.
 
 The configuration is a plain nested mapping (hydra's, converted), with the
-keys documented in ``recipes/config/config.yaml``.
+keys documented in ``recipes/config/config.yaml``. Each algorithm of
+:mod:`bcf_trl.algorithms` builds an :class:`Agent`; the Trainer only talks to
+that interface, so one training loop serves every algorithm.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.envs import EnvBase
-from torchrl.objectives import SoftUpdate, ValueEstimators
+from torchrl.envs import EnvBase, Transform
+from torchrl.objectives import LossModule, SoftUpdate
 
-from bcf_trl.ensemble import EnsembleActor, make_actor_network, make_ensemble_actor, make_ensemble_critic
-from bcf_trl.losses import EnsembleSACLoss
-from bcf_trl.policies import BCFPolicy
 from bcf_trl.priors import ControlPrior, make_controller
+
+# What every loss reads; an agent adds its own keys (``Agent.transition_keys``).
+TRANSITION_KEYS: tuple[NestedKey, ...] = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
+
+# BCF's training diagnostics: policy entry -> (logged name, reduction over frames).
+BCF_DIAGNOSTICS: dict[NestedKey, tuple[str, str]] = {
+    "policy_scale": ("policy_scale", "mean"),
+    "prior_share": ("prior_share", "mean"),
+    "fallback": ("fallbacks", "sum"),
+}
 
 
 @dataclass
 class Agent:
-    """Everything that is trained or acts, wired together."""
+    """Everything that is trained or acts, wired together.
+
+    Attributes:
+        actor_network: the actor's network (shared by the policy and the loss).
+        policy: the collector's policy; it has a ``mode`` (the deploy modes of its algorithm).
+        loss: a TorchRL ``LossModule`` whose output's ``loss_*`` entries are summed and minimised.
+        optimiser, target_updater: one Adam over the loss's parameters, the Polyak update.
+        members: the leading batch dimension the loss takes (``[members, B]`` per update).
+        transition_keys: entries the loss reads beyond :data:`TRANSITION_KEYS`.
+        action_key: the policy's entry stored as the buffer's ``action`` (the
+            residual policy stores its own action, not the executed one).
+        diagnostics: policy entries averaged (``mean``) or counted (``sum``)
+            over the collected frames and logged as ``train/<name>``.
+        annotate: adds entries to a collected batch before it is stored (e.g.
+            the prior at ``s'``); ``None`` stores it as collected.
+        env_transform: a picklable factory of a transform appended to the
+            training envs (e.g. one that shows the policy the last reward).
+        set_frames: told the frame count before each batch and evaluation
+            (schedules, random initial frames); ``None`` when nothing depends on it.
+    """
 
     actor_network: nn.Module
-    policy: BCFPolicy
-    loss: EnsembleSACLoss
+    policy: TensorDictModuleBase
+    loss: LossModule
     optimiser: torch.optim.Optimizer
     target_updater: SoftUpdate
+    members: int = 1
+    transition_keys: tuple[NestedKey, ...] = ()
+    action_key: NestedKey = "action"
+    diagnostics: Mapping[NestedKey, tuple[str, str]] = field(default_factory=dict)
+    annotate: Callable[[TensorDictBase], TensorDictBase] | None = None
+    env_transform: Callable[[], Transform] | None = None
+    set_frames: Callable[[int], None] | None = None
 
     def state_dict(self) -> dict[str, Any]:
         return {"loss": self.loss.state_dict(), "optimiser": self.optimiser.state_dict()}
@@ -37,6 +83,21 @@ class Agent:
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optimiser.load_state_dict(state["optimiser"])
+
+    def transition(self, data: TensorDictBase) -> TensorDictBase:
+        """What the buffer stores of a flat collected batch: the loss's keys, ``action_key`` as ``action``."""
+        if self.annotate is not None:
+            data = self.annotate(data)
+        keys = [k for k in TRANSITION_KEYS if k != "action"] + list(self.transition_keys)
+        stored = data.select(*keys, self.action_key)
+        if self.action_key != "action":
+            stored.rename_key_(self.action_key, "action")
+        return stored
+
+    def tell_frames(self, frames: int) -> None:
+        """Passes the frame count to the agent's schedules (a no-op for most algorithms)."""
+        if self.set_frames is not None:
+            self.set_frames(frames)
 
 
 def sensor_noise(cfg: Mapping[str, Any]) -> float | dict:
@@ -59,38 +120,12 @@ def make_optimiser(params, lr: float) -> torch.optim.Optimizer:
 
 
 def make_agent(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
-    """Builds the ensemble, the prior, the BCF policy and the ensemble SAC loss.
+    """Builds the agent of ``cfg.algo.name`` (see :mod:`bcf_trl.algorithms`).
 
     Args:
         cfg: the run configuration (see ``recipes/config/config.yaml``).
         env: an environment of the task, for shapes, specs and the prior's constants.
     """
-    members = cfg["members"]
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_spec = env.action_spec
-    action_dim = action_spec.shape[-1]
-    unbatched_spec = action_spec[(0,) * len(env.batch_size)] if env.batch_size else action_spec
-    network = cfg["network"]
-    actor_network = make_actor_network(
-        members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
-    )
-    policy = BCFPolicy(
-        EnsembleActor(actor_network, members), make_prior(cfg, env), prior_space=cfg["prior_space"], mode="bcf"
-    )
-    optim = cfg["optim"]
-    loss = EnsembleSACLoss(
-        make_ensemble_actor(actor_network, unbatched_spec),
-        make_ensemble_critic(members, obs_dim, action_dim, tuple(network["critic_hidden"])),
-        members=members,
-        action_spec=unbatched_spec,
-        alpha_init=optim["alpha_init"],
-        loss_function=optim["loss_function"],
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
-    return Agent(
-        actor_network=actor_network,
-        policy=policy,
-        loss=loss,
-        optimiser=make_optimiser(loss.parameters(), optim["lr"]),
-        target_updater=SoftUpdate(loss, tau=1.0 - optim["polyak"]),
-    )
+    from bcf_trl.algorithms import get_algorithm
+
+    return get_algorithm(cfg["algo"]["name"]).build(cfg, env)

@@ -9,13 +9,13 @@ import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from bcf_trl.algorithms import ALGORITHM_NAMES, get_algorithm
 from bcf_trl.envs import ENV_NAMES
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import PRIOR_SPACES
 from bcf_trl.policies import DEPLOY_MODES
 from bcf_trl.priors import PRIOR_NAMES
 
-ALGO_NAMES = ("bcf", "prior")
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 
 
@@ -67,11 +67,12 @@ def _choice(cfg, field: str, choices: Sequence[str]) -> str:
     return value
 
 
-def validate_modes(modes: Sequence[str], field: str) -> None:
-    """Checks a list of deploy modes (``policy``, ``bcf``, ``prior``)."""
+def validate_modes(modes: Sequence[str], field: str, allowed: Sequence[str] = DEPLOY_MODES, algo: str | None = None) -> None:
+    """Checks a list of deploy modes against ``allowed`` (an algorithm's modes; all of BCF's by default)."""
     for mode in modes:
-        if mode not in DEPLOY_MODES:
-            raise ConfigError(f"{field}: unknown mode {mode!r}; choose from {list(DEPLOY_MODES)}")
+        if mode not in allowed:
+            owner = f" of algo={algo}" if algo else ""
+            raise ConfigError(f"{field}: unknown mode {mode!r}{owner}; choose from {list(allowed)}")
 
 
 def validate_evaluation(cfg: Mapping[str, Any]) -> None:
@@ -85,7 +86,7 @@ def validate_evaluation(cfg: Mapping[str, Any]) -> None:
 def validate_task(cfg: Mapping[str, Any]) -> None:
     """Checks the env / prior / fusion fields (what evaluation needs)."""
     env_name = _choice(cfg, "env.name", ENV_NAMES)
-    _choice(cfg, "algo.name", ALGO_NAMES)
+    _choice(cfg, "algo.name", ALGORITHM_NAMES)
     prior_name = _choice(cfg, "prior.name", sorted(PRIOR_NAMES))
     if PRIOR_NAMES[prior_name] != env_name:
         raise ConfigError(f"prior.name: {prior_name!r} is a prior for env={PRIOR_NAMES[prior_name]}, not env={env_name}")
@@ -105,8 +106,9 @@ def validate_task(cfg: Mapping[str, Any]) -> None:
 def validate_training(cfg: Mapping[str, Any]) -> None:
     """Checks every field a training run reads."""
     validate_task(cfg)
-    if _get(cfg, "algo.name") == "prior":
-        raise ConfigError("algo.name: 'prior' has nothing to train; use recipes/evaluate.py algo=prior")
+    algorithm = get_algorithm(_get(cfg, "algo.name"))
+    if not algorithm.trainable:
+        raise ConfigError(f"algo.name: {algorithm.name!r} has nothing to train; use recipes/evaluate.py algo={algorithm.name}")
     _integer(cfg, "seed", 0)
     _integer(cfg, "threads", 1)
     batch = _integer(cfg, "optim.batch_size", 1)
@@ -116,6 +118,7 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     _number(cfg, "optim.polyak", 0.0, 1.0, low_open=False, high_open=True)
     _number(cfg, "optim.alpha_init", 0.0)
     _integer(cfg, "optim.warmup_frames", 0)
+    _integer(cfg, "optim.random_frames", 0)
     _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))
     size = _integer(cfg, "buffer.size", 1)
     if size < batch:
@@ -131,5 +134,5 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
         if every % per_batch:
             raise ConfigError(f"{field}: must be a multiple of collector.frames_per_batch ({per_batch}), got {every}")
     _integer(cfg, "eval.episodes", 1)
-    validate_modes(_get(cfg, "eval.modes"), "eval.modes")
+    validate_modes(_get(cfg, "eval.modes"), "eval.modes", algorithm.modes, algorithm.name)
     _choice(cfg, "logger.backend", LOGGER_BACKENDS)

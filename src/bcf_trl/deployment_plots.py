@@ -53,9 +53,15 @@ def policy_std(rollout: TensorDictBase, episode: int, end: int) -> np.ndarray:
 
 
 def step_gaussians(rollout: TensorDictBase, episode: int, step: int, prior_space: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The policy's, the prior's and the fused pre-squash Gaussians at one step, each ``(loc, scale)`` of ``[act]``."""
+    """The policy's, the prior's and the fused pre-squash Gaussians at one step, each ``(loc, scale)`` of ``[act]``.
+
+    A rollout without the prior's Gaussian (a baseline that does not compute
+    it, e.g. SAC) gives the policy's alone.
+    """
     td = rollout[episode, step]
     policy = (td.get("policy_loc"), td.get("policy_scale"))
+    if "prior_loc" not in td.keys():
+        return {"policy": (policy[0].numpy(), policy[1].numpy())}
     prior = (prior_to_presquash(td.get("prior_loc"), prior_space), td.get("prior_scale"))
     fused = fuse_gaussians(torch.stack([policy[0], prior[0]]), torch.stack([policy[1], prior[1]]))
     return {name: (loc.numpy(), scale.numpy()) for name, (loc, scale) in (("policy", policy), ("prior", prior), ("fused", fused))}
@@ -180,8 +186,9 @@ def plot_panda_goal(env: Any, rollouts: Mapping[str, TensorDictBase], episode: i
         ax_s.set_ylim(bottom=0.0)
         ax_s.set_ylabel("policy std (pre-squash)")
         twin = ax_s.twinx()
-        share = rollout.get("prior_share")[episode, : end + 1].mean(-1).numpy()
-        twin.plot(t, share, "--", color=MODE_COLOURS["prior"], lw=1.3, label="prior share of the fused precision")
+        if "prior_share" in rollout.keys():  # baselines without a prior share (SAC) leave it out
+            share = rollout.get("prior_share")[episode, : end + 1].mean(-1).numpy()
+            twin.plot(t, share, "--", color=MODE_COLOURS["prior"], lw=1.3, label="prior share of the fused precision")
         twin.set_ylim(0, 1)
         twin.set_ylabel("prior share")
         lines = ax_s.get_lines() + twin.get_lines()

@@ -10,8 +10,9 @@ from typing import Any
 import torch
 
 from bcf_trl.agent import make_agent
+from bcf_trl.algorithms import get_algorithm
 from bcf_trl.checkpoint import load_checkpoint
-from bcf_trl.config import validate_evaluation, validate_task
+from bcf_trl.config import validate_evaluation, validate_modes, validate_task
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.training import make_task_env
@@ -19,7 +20,7 @@ from bcf_trl.training import make_task_env
 
 def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """The configuration the agent is built from, and the checkpoint state (None for algo=prior)."""
-    if cfg["algo"]["name"] == "prior":
+    if not get_algorithm(cfg["algo"]["name"]).trainable:
         validate_task(cfg)
         return dict(cfg), None
     if not cfg.get("checkpoint"):
@@ -37,9 +38,12 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
     episodes, seed = cfg["episodes"], cfg["seed"]
     torch.set_num_threads(int(cfg.get("threads", 1)))
     agent_cfg, state = _eval_config(cfg)
-    modes = cfg.get("modes") or (["prior"] if state is None else ["prior", "policy", "bcf"])
+    algorithm = get_algorithm(agent_cfg["algo"]["name"])
+    modes = cfg.get("modes") or ["prior", *(m for m in algorithm.modes if m != "prior")]
     if state is None and modes != ["prior"]:
         raise ConfigError("modes: algo=prior evaluates only the prior; pass a checkpoint for policy and bcf")
+    if state is not None:
+        validate_modes(modes, "modes", algorithm.modes, algorithm.name)
     env = make_task_env(agent_cfg, episodes)
     agent = make_agent(agent_cfg, env)
     if state is not None:
@@ -47,7 +51,7 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
     summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=bool(cfg.get("plot")))
     result = {
         "env": agent_cfg["env"]["name"],
-        "algo": cfg["algo"]["name"],
+        "algo": agent_cfg["algo"]["name"],
         "prior": agent_cfg["prior"]["name"],
         "checkpoint": cfg.get("checkpoint"),
         "episodes": episodes,

@@ -19,6 +19,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from bcf_trl.policies import BCFPolicy
 
 
+def _mean_or_none(rollout: TensorDictBase, key: str) -> float | None:
+    # Not every algorithm's policy writes every diagnostic (SAC has no prior share).
+    return float(rollout.get(key).float().mean()) if key in rollout.keys() else None
+
+
 @torch.no_grad()
 def rollout_mode(env: EnvBase, policy: BCFPolicy, mode: str, seed: int) -> TensorDictBase:
     """One deterministic episode per world of ``env`` in deploy mode ``mode``."""
@@ -48,23 +53,25 @@ def evaluate_modes(
 
     Args:
         env: a batched task env; its batch size is the number of episodes.
-        policy: the BCF policy (its mode is restored afterwards).
-        modes: deploy modes to evaluate (``prior``, ``policy``, ``bcf``).
+        policy: the collector policy of an algorithm (its mode is restored afterwards).
+        modes: deploy modes to evaluate (``prior``, ``policy``, and ``bcf`` for BCF);
+            ``policy`` is the controller each algorithm deploys.
         seed: seeds the env before each mode, so all modes see the same episodes.
         keep_rollouts: also return the rollouts (for plots).
 
     Returns:
         ``({mode: summary}, {mode: rollout})``; the summaries have the task's
         DESIGN §4 keys plus ``fallback_rate`` (share of steps that fell back
-        to the prior) and ``prior_share_mean``.
+        to the prior) and ``prior_share_mean``, each ``None`` where the
+        policy does not write it.
     """
     summaries: dict[str, dict[str, Any]] = {}
     rollouts: dict[str, TensorDictBase] = {}
     for mode in modes:
         rollout = rollout_mode(env, policy, mode, seed)
         summary = dict(env.summarize(env.episode_metrics(rollout)))
-        summary["fallback_rate"] = float(rollout.get("fallback").float().mean())
-        summary["prior_share_mean"] = float(rollout.get("prior_share").float().mean())
+        summary["fallback_rate"] = _mean_or_none(rollout, "fallback")
+        summary["prior_share_mean"] = _mean_or_none(rollout, "prior_share")
         summaries[mode] = summary
         if keep_rollouts:
             rollouts[mode] = rollout

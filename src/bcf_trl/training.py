@@ -27,12 +27,12 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from bcf_trl.agent import Agent, make_agent
+from bcf_trl.agent import TRANSITION_KEYS, Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
 from bcf_trl.config import validate_training
 from bcf_trl.envs import make_env
@@ -40,16 +40,7 @@ from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
 
-# What the loss reads; the rest of the policy's output is diagnostics.
-TRANSITION_KEYS = [
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-]
+__all__ = ["TRANSITION_KEYS", "Trainer", "make_replay_buffer", "make_task_env", "make_training_env"]
 
 
 def seed_everything(seed: int) -> None:
@@ -73,6 +64,12 @@ def make_task_env(cfg: Mapping[str, Any], batch: int) -> EnvBase:
     options = {k: v for k, v in cfg["env"].items() if k != "name"}
     options["batch_size"] = [batch]
     return make_env(cfg["env"]["name"], **options)
+
+
+def make_training_env(cfg: Mapping[str, Any], batch: int, env_transform=None) -> EnvBase:
+    """The task env the collector steps: :func:`make_task_env`, with the agent's transform if it has one."""
+    env = make_task_env(cfg, batch)
+    return env if env_transform is None else TransformedEnv(env, env_transform())
 
 
 def make_replay_buffer(cfg: Mapping[str, Any], run_dir: Path) -> ReplayBuffer:
@@ -108,7 +105,7 @@ def restore_buffer(buffer: ReplayBuffer, saved: Mapping[str, Any]) -> None:
 
 
 class Trainer:
-    """Trains BCF as configured by ``cfg`` into ``run_dir``.
+    """Trains the algorithm of ``cfg.algo`` as configured by ``cfg`` into ``run_dir``.
 
     Args:
         cfg: the run configuration, a plain nested mapping (validated here).
@@ -129,6 +126,8 @@ class Trainer:
         self.train_env = make_task_env(cfg, collector_cfg["env_batch"])
         self.eval_env = make_task_env(cfg, cfg["eval"]["episodes"])
         self.agent: Agent = make_agent(cfg, self.train_env)
+        if self.agent.env_transform is not None:
+            self.train_env = TransformedEnv(self.train_env, self.agent.env_transform())
         self.buffer = make_replay_buffer(cfg, self.run_dir)
         self.frames = 0
         self.updates = 0
@@ -155,7 +154,8 @@ class Trainer:
         )
         if workers > 1:
             # A partial of plain data: a closure over self would ship the whole trainer to each worker.
-            env_fns = [functools.partial(make_task_env, self.cfg, self.cfg["collector"]["env_batch"]) for _ in range(workers)]
+            batch, transform = self.cfg["collector"]["env_batch"], self.agent.env_transform
+            env_fns = [functools.partial(make_training_env, self.cfg, batch, transform) for _ in range(workers)]
             return MultiSyncCollector(env_fns, self.agent.policy, **common)
         return Collector(self.train_env, self.agent.policy, **common)
 
@@ -202,30 +202,42 @@ class Trainer:
 
     # --------------------------------------------------------------- training
     def _update(self, count: int) -> dict[str, float]:
-        members, batch = self.cfg["members"], self.cfg["optim"]["batch_size"]
+        """``count`` gradient steps; returns the losses averaged over them and the last step's statistics.
+
+        The loss's ``loss_*`` entries are summed and minimised; its other
+        entries except ``member_*`` (e.g. ``alpha``, ``entropy``, ``beta``)
+        are logged as their mean over members, ``<name>_mean``.
+        """
         agent = self.agent
+        members, batch = agent.members, self.cfg["optim"]["batch_size"]
         totals: dict[str, float] = {}
         for _ in range(count):
             sample = self.buffer.sample(members * batch).reshape(members, batch)
             out = agent.loss(sample)
-            total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+            loss_keys = [key for key in out.keys() if key.startswith("loss_")]
+            total = sum(out[key] for key in loss_keys)
             agent.optimiser.zero_grad(set_to_none=True)
             total.backward()
             agent.optimiser.step()
             agent.target_updater.step()
             self.updates += 1
-            for key in ("loss_actor", "loss_qvalue", "loss_alpha"):
+            for key in loss_keys:
                 totals[key] = totals.get(key, 0.0) + float(out[key].detach()) / count
-            totals["alpha_mean"] = float(out["alpha"].mean())
-            totals["entropy_mean"] = float(out["entropy"].mean())
+            for key in out.keys():
+                if not key.startswith(("loss_", "member_")):
+                    totals[f"{key}_mean"] = float(out[key].detach().float().mean())
         return totals
 
     def _record_batch(self, data: TensorDictBase) -> None:
+        """Accumulates the agent's diagnostics (only the entries its policy declares) and the task's counts."""
         d = self._diagnostics
         d["frames"] = d.get("frames", 0) + data.numel()
-        d["policy_scale"] = d.get("policy_scale", 0.0) + float(data["policy_scale"].mean(-1).sum())
-        d["prior_share"] = d.get("prior_share", 0.0) + float(data["prior_share"].mean(-1).sum())
-        d["fallbacks"] = d.get("fallbacks", 0) + int(data["fallback"].sum())
+        for key, (name, reduction) in self.agent.diagnostics.items():
+            value = data.get(key)
+            if reduction == "mean":
+                d[name] = d.get(name, 0.0) + float(value.float().reshape(data.numel(), -1).mean(-1).sum())
+            else:
+                d[name] = d.get(name, 0) + int(value.sum())
         d["reward"] = d.get("reward", 0.0) + float(data["next", "reward"].sum())
         d["episodes"] = d.get("episodes", 0) + int(data["next", "done"].sum())
         for flag in ("collision", "joint_limit"):
@@ -235,19 +247,20 @@ class Trainer:
     def _flush_diagnostics(self) -> dict[str, float]:
         d, self._diagnostics = self._diagnostics, {}
         frames = max(d.get("frames", 0), 1)
-        row = {
-            "train/policy_scale": d.get("policy_scale", 0.0) / frames,
-            "train/prior_share": d.get("prior_share", 0.0) / frames,
-            "train/fallbacks": d.get("fallbacks", 0),
+        row = {}
+        for name, reduction in self.agent.diagnostics.values():
+            row[f"train/{name}"] = d.get(name, 0.0) / frames if reduction == "mean" else d.get(name, 0)
+        row.update({
             "train/reward_per_step": d.get("reward", 0.0) / frames,
             "train/episodes": d.get("episodes", 0),
-        }
+        })
         for flag in ("collisions", "joint_limits"):
             if flag in d:
                 row["train/" + flag] = d[flag]
         return row
 
     def evaluate(self, keep_rollouts: bool = False):
+        self.agent.tell_frames(self.frames)
         return evaluate_modes(self.eval_env, self.agent.policy, self.cfg["eval"]["modes"], seed=self.cfg["eval"]["seed"], keep_rollouts=keep_rollouts)
 
     def _evaluate_and_log(self) -> dict[str, dict[str, Any]]:
@@ -282,9 +295,10 @@ class Trainer:
             iterator = iter(self.collector)
             bar = tqdm(total=self.total_frames, initial=self.frames, desc="frames", dynamic_ncols=True, disable=not cfg.get("progress", True))
             while self.frames < self.total_frames and not self._stop_requested:
+                self.agent.tell_frames(self.frames)
                 data = next(iterator)
                 flat = data.reshape(-1)
-                self.buffer.extend(flat.select(*TRANSITION_KEYS))
+                self.buffer.extend(self.agent.transition(flat))
                 self.frames += flat.numel()
                 bar.update(flat.numel())
                 self._record_batch(flat)
@@ -335,7 +349,7 @@ class Trainer:
             "modes": summaries,
         }
         (self.run_dir / "eval.json").write_text(json.dumps(result, indent=2))
-        plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png", title=f"BCF on {self.cfg['env']['name']}")
+        plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png", title=f"{self.cfg['algo']['name']} on {self.cfg['env']['name']}")
         if rollouts:
             from bcf_trl.deployment_plots import plot_deployment
 

@@ -1,3 +1,6 @@
 # Bayesian Controller Fusion: explore and deploy with the product of the
 # ensemble's Gaussian and the control prior's Gaussian.
 name: bcf
+members: 10                  # M, ensemble size
+random_frames: 0             # the prior explores from the first step
+eval_modes: [policy, bcf, prior]

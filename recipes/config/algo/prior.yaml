@@ -1,2 +1,5 @@
 # The control prior alone (evaluation only: nothing is trained).
 name: prior
+members: 10                  # unused: the untrained agent around the prior is BCF's
+random_frames: 0
+eval_modes: [prior]

@@ -1,0 +1,8 @@
+# Imitation-bootstrapped RL (Hu et al. 2023) with the control prior as the
+# reference policy: execute the proposal (prior's or actor's action) with the
+# higher min(Q1, Q2); the TD target bootstraps from the better of the two at s'
+# (src/bcf_trl/algorithms/ibrl.py).
+name: ibrl
+members: 1
+random_frames: 0
+eval_modes: [policy, prior]  # policy: the argmax-Q proposal between the prior's action and the actor's mean

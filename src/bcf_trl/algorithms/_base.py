@@ -1,0 +1,29 @@
+"""What an algorithm module provides: a name, its deploy modes and a builder."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from torchrl.envs import EnvBase
+
+from bcf_trl.agent import Agent
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One algorithm of the registry.
+
+    Attributes:
+        name: the ``algo=`` name (the module's name).
+        build: ``build(cfg, env) -> Agent``; checks its own ``algo.*`` fields.
+        modes: the deploy modes its policy implements, for ``eval.modes``
+            (``policy`` is the controller the algorithm deploys).
+        trainable: False for ``prior``, which is evaluated, never trained.
+    """
+
+    name: str
+    build: Callable[[Mapping[str, Any], EnvBase], Agent]
+    modes: tuple[str, ...]
+    trainable: bool = True

@@ -1,0 +1,64 @@
+"""Bayesian Controller Fusion (DESIGN §2): an ensemble of M SAC agents whose
+mixture is fused with the control prior's Gaussian, to explore and to deploy."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from torchrl.envs import EnvBase
+from torchrl.objectives import SoftUpdate, ValueEstimators
+
+from bcf_trl.agent import BCF_DIAGNOSTICS, Agent, make_optimiser, make_prior
+from bcf_trl.algorithms._base import Algorithm
+from bcf_trl.ensemble import EnsembleActor, make_actor_network, make_ensemble_actor, make_ensemble_critic
+from bcf_trl.losses import EnsembleSACLoss
+from bcf_trl.policies import BCFPolicy
+
+
+def unbatched_action_spec(env: EnvBase):
+    """The action spec of one world of ``env``."""
+    spec = env.action_spec
+    return spec[(0,) * len(env.batch_size)] if env.batch_size else spec
+
+
+def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
+    """The ensemble, the prior, the BCF policy and the ensemble SAC loss.
+
+    Args:
+        cfg: the run configuration (see ``recipes/config/config.yaml``).
+        env: an environment of the task, for shapes, specs and the prior's constants.
+    """
+    members = cfg["members"]
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_dim = env.action_spec.shape[-1]
+    unbatched_spec = unbatched_action_spec(env)
+    network = cfg["network"]
+    actor_network = make_actor_network(
+        members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
+    )
+    policy = BCFPolicy(
+        EnsembleActor(actor_network, members), make_prior(cfg, env), prior_space=cfg["prior_space"], mode="bcf"
+    )
+    optim = cfg["optim"]
+    loss = EnsembleSACLoss(
+        make_ensemble_actor(actor_network, unbatched_spec),
+        make_ensemble_critic(members, obs_dim, action_dim, tuple(network["critic_hidden"])),
+        members=members,
+        action_spec=unbatched_spec,
+        alpha_init=optim["alpha_init"],
+        loss_function=optim["loss_function"],
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
+    return Agent(
+        actor_network=actor_network,
+        policy=policy,
+        loss=loss,
+        optimiser=make_optimiser(loss.parameters(), optim["lr"]),
+        target_updater=SoftUpdate(loss, tau=1.0 - optim["polyak"]),
+        members=members,
+        diagnostics=BCF_DIAGNOSTICS,
+    )
+
+
+ALGORITHM = Algorithm(name="bcf", build=build, modes=("policy", "bcf", "prior"))

@@ -1,0 +1,116 @@
+"""Multiplicative Controller Fusion (Rana et al. 2020), the predecessor of BCF.
+
+One SAC agent's pre-squash Gaussian is fused with the control prior's by the
+weighted product (:func:`~bcf_trl.fusion.fuse_gaussians` with weights
+``alpha`` for the prior, ``1 - alpha`` for the policy); the fused Gaussian is
+sampled to explore and its mean deployed. ``alpha`` decays from 1 at frame 0
+to ``algo.alpha_floor`` at ``algo.decay_frames``, exponentially or along an
+inverse sigmoid (``algo.schedule``), and stays at the floor after. The buffer
+stores the executed action; the loss is stock SAC.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+from bcf_trl.agent import Agent, make_prior
+from bcf_trl.algorithms._base import Algorithm
+from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, algo_number, build_sac_parts, finish_agent
+from bcf_trl.exceptions import ConfigError
+from bcf_trl.fusion import fuse_gaussians, prior_to_presquash
+from bcf_trl.policies import squash_sample
+
+SCHEDULES = ("exponential", "inverse_sigmoid")
+
+
+def alpha_schedule(frames: int, decay_frames: int, floor: float, schedule: str = "exponential", steepness: float = 10.0) -> float:
+    """The prior's weight after ``frames`` frames: 1 at 0, ``floor`` from ``decay_frames`` on.
+
+    Args:
+        frames: frames collected so far.
+        decay_frames: where the decay ends.
+        floor: the final weight, in (0, 1].
+        schedule: ``exponential``: ``floor ** p`` with ``p = frames / decay_frames``
+            (a constant decay rate); ``inverse_sigmoid``: a logistic step centred
+            at ``p = 0.5`` of slope ``steepness``, rescaled to hit 1 and ``floor`` exactly.
+        steepness: the inverse sigmoid's slope (> 0).
+    """
+    p = min(max(frames / decay_frames, 0.0), 1.0)
+    if schedule == "exponential":
+        return floor**p
+    if schedule == "inverse_sigmoid":
+        def logistic(x: float) -> float:
+            return 1.0 / (1.0 + math.exp(-x))
+
+        high, low = logistic(0.5 * steepness), logistic(-0.5 * steepness)
+        unit = (logistic(steepness * (0.5 - p)) - low) / (high - low)  # 1 at p = 0, 0 at p = 1
+        return floor + (1.0 - floor) * unit
+    raise ConfigError(f"algo.schedule: unknown value {schedule!r}; choose one of {list(SCHEDULES)}")
+
+
+class MCFPolicy(SingleAgentPolicy):
+    """Acts with the weighted product of the prior's and the actor's Gaussians.
+
+    Writes ``prior_loc``/``prior_scale`` (the prior's Gaussian), ``loc``/``scale``
+    (the fused pre-squash Gaussian), ``prior_share`` (the prior's fraction of
+    the fused precision) and ``mcf_alpha`` (the gate), besides the base keys.
+    """
+
+    def __init__(self, actor, prior, schedule: dict[str, Any], prior_space: str = "atanh") -> None:
+        super().__init__(actor, prior, prior_space, out_keys=("prior_loc", "prior_scale", "loc", "scale", "prior_share", "mcf_alpha"))
+        self.schedule = dict(schedule)
+        self.alpha = 1.0
+
+    def set_frames(self, frames: int) -> None:
+        """Moves the gate along the schedule."""
+        self.alpha = alpha_schedule(frames, **self.schedule)
+
+    def act(self, tensordict: TensorDictBase) -> TensorDictBase:
+        gaussian = self.actor_gaussian(tensordict)
+        prior = self.prior.moments(tensordict)
+        prior.write(tensordict)
+        prior_loc = prior_to_presquash(prior.loc, self.prior_space)
+        # A broken actor gets weight 0 where it broke: the prior's Gaussian acts alone.
+        finite = gaussian.finite.expand_as(prior_loc)
+        policy_loc = torch.where(finite, gaussian.policy_loc, torch.zeros_like(prior_loc))
+        policy_scale = torch.where(finite, gaussian.policy_scale, torch.ones_like(prior_loc))
+        weights = torch.stack([torch.full_like(prior_loc, self.alpha), torch.where(finite, 1.0 - self.alpha, 0.0)])
+        loc, scale = fuse_gaussians(torch.stack([prior_loc, policy_loc]), torch.stack([prior.scale, policy_scale]), weights=weights)
+        share = weights[0] * scale.square() / prior.scale.square()
+        action, broken = self.finite_or_prior(squash_sample(loc, scale), tensordict)
+        tensordict.set("loc", loc)
+        tensordict.set("scale", scale)
+        tensordict.set("prior_share", share)
+        tensordict.set("mcf_alpha", torch.full_like(prior_loc[..., :1], self.alpha))
+        tensordict.set("fallback", ~gaussian.finite | broken)
+        tensordict.set("action", action)
+        return tensordict
+
+
+def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
+    """One SAC agent fused with the prior under the gate schedule of ``cfg.algo``."""
+    algo = cfg["algo"]
+    if algo.get("schedule") not in SCHEDULES:
+        raise ConfigError(f"algo.schedule: unknown value {algo.get('schedule')!r}; choose one of {list(SCHEDULES)}")
+    decay = algo.get("decay_frames")
+    if isinstance(decay, bool) or not isinstance(decay, int) or decay < 1:
+        raise ConfigError(f"algo.decay_frames: must be an integer >= 1, got {decay!r}")
+    schedule = {
+        "decay_frames": decay,
+        "floor": algo_number(cfg, "alpha_floor", 0.0, 1.0, low_open=True),
+        "schedule": algo["schedule"],
+        "steepness": algo_number(cfg, "steepness", 0.0, low_open=True),
+    }
+    actor_network, actor, loss = build_sac_parts(cfg, env)
+    policy = MCFPolicy(actor, make_prior(cfg, env), schedule, cfg["prior_space"])
+    diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean"), "mcf_alpha": ("mcf_alpha", "mean")}
+    return finish_agent(cfg, actor_network, policy, loss, diagnostics=diagnostics, set_frames=policy.set_frames)
+
+
+ALGORITHM = Algorithm(name="mcf", build=build, modes=("policy", "prior"))
