@@ -237,7 +237,7 @@ def test_corerl_executes_the_mix_of_the_formula_for_a_given_td_error(td_error_si
         out = agent.policy(td.clone())
     delta = reward + gamma * q_value - q_prev
     lam = 15.0 * (1.0 - torch.exp(-0.3 * delta.abs()))
-    lam[3] = 2.5  # no last transition in this episode: the previous lambda carries over
+    lam[3] = 15.0  # no last transition in this episode: lambda_max
     loc, _ = actor_loc_scale(agent, td["observation"])
     prior = controller_action(cfg, env, td)  # the noiseless controller, whatever sigma_model
     expected = torch.tanh(loc) / (1 + lam) + lam / (1 + lam) * prior

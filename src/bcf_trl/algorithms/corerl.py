@@ -5,13 +5,15 @@ The executed action mixes the actor's with the prior's own action,
 ``lambda = lambda_max * (1 - exp(-C * |delta|))`` grows with the first
 critic's TD error on the last transition, ``delta = r + gamma * Q1(s, pi_mean(s)) - Q1(s_prev, a_prev)``:
 the prior takes over where the critic is wrong. On the first step of an
-episode there is no last transition and the previous step's lambda carries
-over (``lambda_max`` on the very first step). The buffer stores the executed action.
+episode there is no last transition and lambda is ``lambda_max``: the prior
+leads until the critic has been checked on this episode (and the step does
+not depend on what the collector carried over a reset, which keeps a resumed
+run bit-identical). The buffer stores the executed action.
 
 The policy sees the last reward through :class:`LastReward`, a transform on
 the training envs; what it computed at the previous step (``corerl_q``,
-``corerl_lambda``) rides along in the root of the tensordict, which the
-collector carries from step to step.
+the first critic's value of the executed action) rides along in the root of
+the tensordict, which the collector carries from step to step.
 
 Deployed: the actor alone. lambda needs the reward, which a deployed robot
 does not receive, and CORE-RL's lambda falls toward 0 as the critic's TD
@@ -91,8 +93,8 @@ class CoreRLPolicy(SingleAgentPolicy):
     """Mixes the actor's action with the prior's by the TD-error-driven lambda.
 
     Reads ``last_reward``/``last_reward_valid`` (from :class:`LastReward`)
-    and its own ``corerl_q``/``corerl_lambda`` of the previous step; writes
-    them for the next, with ``prior_action`` and ``prior_share``
+    and its own ``corerl_q`` of the previous step; writes it for the next,
+    with ``corerl_lambda``, ``prior_action`` and ``prior_share``
     (``lambda / (1 + lambda)``). Without those entries (an env without the
     transform, e.g. evaluation) lambda is ``lambda_max``. ``policy`` mode
     deploys the actor alone (see the module docstring); ``mix`` is the
@@ -106,8 +108,7 @@ class CoreRLPolicy(SingleAgentPolicy):
 
     def mixing_weight(self, tensordict: TensorDictBase, observation: torch.Tensor, policy_mean: torch.Tensor) -> torch.Tensor:
         """``[*batch, 1]`` lambda from the last transition's TD error (first critic)."""
-        previous = tensordict.get("corerl_lambda", None)
-        lam = torch.full_like(policy_mean[..., :1], self.lambda_max) if previous is None else previous
+        lam = torch.full_like(policy_mean[..., :1], self.lambda_max)
         if LAST_REWARD in tensordict.keys() and "corerl_q" in tensordict.keys():
             td_error = tensordict.get(LAST_REWARD) + self.gamma * self.critic.first(observation, policy_mean) - tensordict.get("corerl_q")
             lam = torch.where(tensordict.get(LAST_VALID), corerl_lambda(td_error, self.lambda_max, self.steepness), lam)
