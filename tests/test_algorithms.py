@@ -14,14 +14,13 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, ValueEstimators
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 
-from bcf_trl.agent import make_agent
+from bcf_trl.agent import make_agent, make_prior
 from bcf_trl.algorithms import ALGORITHM_NAMES, get_algorithm
 from bcf_trl.algorithms.corerl import LAST_REWARD, LAST_VALID, LastReward
 from bcf_trl.algorithms.mcf import alpha_schedule
 from bcf_trl.config import validate_training
 from bcf_trl.ensemble import EnsembleLinear
 from bcf_trl.exceptions import ConfigError
-from bcf_trl.fusion import prior_to_presquash
 from bcf_trl.priors import make_controller
 from bcf_trl.training import make_task_env
 from conftest import compose_config
@@ -183,17 +182,17 @@ def test_kl_term_equals_the_float64_closed_form_and_beta_moves_toward_the_target
         {
             "observation": torch.randn(1, batch, obs, generator=g),
             "action": torch.rand(1, batch, act, generator=g) * 2 - 1,
-            "prior_loc": torch.rand(1, batch, act, generator=g) * 1.8 - 0.9,
-            "prior_scale": torch.rand(1, batch, act, generator=g) + 0.2,
+            "prior_presquash_loc": torch.randn(1, batch, act, generator=g),
+            "prior_presquash_scale": torch.rand(1, batch, act, generator=g) + 0.2,
             "next": {"observation": torch.randn(1, batch, obs, generator=g), "reward": torch.randn(1, batch, 1, generator=g),
                      "done": torch.zeros(1, batch, 1, dtype=torch.bool), "terminated": torch.zeros(1, batch, 1, dtype=torch.bool),
-                     "prior_loc": torch.rand(1, batch, act, generator=g) * 1.8 - 0.9, "prior_scale": torch.rand(1, batch, act, generator=g) + 0.2},
+                     "prior_presquash_loc": torch.randn(1, batch, act, generator=g), "prior_presquash_scale": torch.rand(1, batch, act, generator=g) + 0.2},
         },
         [1, batch],
     )
     _, metadata = loss.actor_loss(data.clone())
     loc, scale = (t.double() for t in actor_loc_scale(agent, data["observation"][0]))
-    prior = torch.distributions.Normal(torch.atanh(data["prior_loc"][0].double()), data["prior_scale"][0].double())
+    prior = torch.distributions.Normal(data["prior_presquash_loc"][0].double(), data["prior_presquash_scale"][0].double())
     expected = torch.distributions.kl_divergence(prior, torch.distributions.Normal(loc, scale)).sum(-1)
     torch.testing.assert_close(metadata["kl"][0].double(), expected, rtol=1e-5, atol=1e-6)
 
@@ -284,9 +283,11 @@ def test_mcf_alpha_one_executes_the_prior_and_zero_the_policy():
     cfg, env, agent = build("mcf", "sigma_model=0.0")
     randomise_actor(agent)
     td = first_observation(env)
-    sigma_d = torch.as_tensor(cfg["sigma_d"], dtype=torch.float32).expand(4, 2)
     loc_pi, scale_pi = actor_loc_scale(agent, td["observation"])
-    prior_loc = prior_to_presquash(controller_action(cfg, env, td), cfg["prior_space"])
+    # The prior's Gaussian in the fusion space, from a prior built apart (noiseless sensors: deterministic).
+    prior_gaussian = make_prior(cfg, env).moments(td)
+    prior_loc, sigma_d = prior_gaussian.presquash_loc, prior_gaussian.presquash_scale
+    assert torch.allclose(prior_gaussian.loc, controller_action(cfg, env, td))
     policy = agent.policy
     agent.tell_frames(0)
     assert policy.alpha == 1.0

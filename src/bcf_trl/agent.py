@@ -84,11 +84,16 @@ class Agent:
         self.loss.load_state_dict(state["loss"])
         self.optimiser.load_state_dict(state["optimiser"])
 
-    def transition(self, data: TensorDictBase) -> TensorDictBase:
-        """What the buffer stores of a flat collected batch: the loss's keys, ``action_key`` as ``action``."""
+    def transition(self, data: TensorDictBase, extra_keys: tuple[NestedKey, ...] = ()) -> TensorDictBase:
+        """What the buffer stores of a flat collected batch: the loss's keys, ``action_key`` as ``action``.
+
+        Args:
+            data: flat transitions (n-step ones with ``optim.n_steps`` > 1).
+            extra_keys: keys the trainer adds (``steps_to_next_obs`` of n-step targets).
+        """
         if self.annotate is not None:
             data = self.annotate(data)
-        keys = [k for k in TRANSITION_KEYS if k != "action"] + list(self.transition_keys)
+        keys = [k for k in TRANSITION_KEYS if k != "action"] + list(self.transition_keys) + list(extra_keys)
         stored = data.select(*keys, self.action_key)
         if self.action_key != "action":
             stored.rename_key_(self.action_key, "action")
@@ -111,7 +116,13 @@ def sensor_noise(cfg: Mapping[str, Any]) -> float | dict:
 def make_prior(cfg: Mapping[str, Any], env: EnvBase) -> ControlPrior:
     """The Monte-Carlo control prior of ``cfg.prior`` for ``env``."""
     controller = make_controller(cfg["prior"]["name"], env, **dict(cfg["prior"].get("options") or {}))
-    return ControlPrior(controller, sigma_d=cfg["sigma_d"], sigma_model=sensor_noise(cfg), num_samples=cfg["mc_samples"])
+    return ControlPrior(
+        controller,
+        sigma_d=cfg["sigma_d"],
+        sigma_model=sensor_noise(cfg),
+        num_samples=cfg["mc_samples"],
+        space=cfg["prior_space"],
+    )
 
 
 def make_optimiser(params, lr: float) -> torch.optim.Optimizer:

@@ -35,10 +35,12 @@ from tqdm import tqdm
 from bcf_trl.agent import TRANSITION_KEYS, Agent, make_agent
 from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
 from bcf_trl.config import validate_training
+from bcf_trl.diagnostics import critic_diagnostics
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
+from bcf_trl.returns import n_step_transitions
 
 __all__ = ["TRANSITION_KEYS", "Trainer", "make_replay_buffer", "make_task_env", "make_training_env"]
 
@@ -134,6 +136,9 @@ class Trainer:
         self.last_checkpoint_frames = -1
         self.total_frames = int(collector_cfg["total_frames"])
         self.frames_per_batch = int(collector_cfg["frames_per_batch"])
+        self.n_steps = int(cfg["optim"]["n_steps"])
+        # TD0 discounts the bootstrap by gamma ** steps_to_next_obs when the transition holds it.
+        self.n_step_keys = ("steps_to_next_obs",) if self.n_steps > 1 else ()
         self._stop_requested = False
         self._resume_rng: dict[str, Any] | None = None
         self._diagnostics: dict[str, float] = {}
@@ -266,8 +271,16 @@ class Trainer:
     def _evaluate_and_log(self) -> dict[str, dict[str, Any]]:
         # The final evaluation's rollouts feed the deployment figures.
         final = self.frames >= self.total_frames
-        summaries, rollouts = self.evaluate(keep_rollouts=final and self.cfg.get("plot", True))
-        self._log({f"eval/{mode}/{k}": v for mode, s in summaries.items() for k, v in s.items() if isinstance(v, (int, float))})
+        diagnose = bool(self.cfg["eval"].get("critic_diagnostics", False))
+        summaries, rollouts = self.evaluate(keep_rollouts=diagnose or (final and self.cfg.get("plot", True)))
+        row = {f"eval/{mode}/{k}": v for mode, s in summaries.items() for k, v in s.items() if isinstance(v, (int, float))}
+        if diagnose:
+            for mode, rollout in rollouts.items():
+                stats = critic_diagnostics(self.agent.loss, self.agent.policy.ensemble_actor, rollout, self.cfg["optim"]["gamma"])
+                row.update({f"diag/{mode}/{k}": v for k, v in stats.items()})
+        if not (final and self.cfg.get("plot", True)):
+            rollouts = {}
+        self._log(row)
         self._last_eval = (self.frames, summaries, rollouts)
         return summaries
 
@@ -298,7 +311,8 @@ class Trainer:
                 self.agent.tell_frames(self.frames)
                 data = next(iterator)
                 flat = data.reshape(-1)
-                self.buffer.extend(self.agent.transition(flat))
+                transitions = n_step_transitions(data, cfg["optim"]["gamma"], self.n_steps)
+                self.buffer.extend(self.agent.transition(transitions.reshape(-1), extra_keys=self.n_step_keys))
                 self.frames += flat.numel()
                 bar.update(flat.numel())
                 self._record_batch(flat)

@@ -21,9 +21,11 @@ class Algorithm:
         modes: the deploy modes its policy implements, for ``eval.modes``
             (``policy`` is the controller the algorithm deploys).
         trainable: False for ``prior``, which is evaluated, never trained.
+        deployed: the mode a comparison scores (``bcf`` for BCF, ``policy`` for the baselines).
     """
 
     name: str
     build: Callable[[Mapping[str, Any], EnvBase], Agent]
     modes: tuple[str, ...]
     trainable: bool = True
+    deployed: str = "policy"

@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from bcf_trl.agent import Agent, make_optimiser
-from bcf_trl.algorithms.bcf import unbatched_action_spec
+from bcf_trl.algorithms.bcf import target_entropy, unbatched_action_spec
 from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians, EnsembleLinear, make_actor_network, make_ensemble_actor, make_ensemble_critic
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.losses import EnsembleSACLoss
@@ -70,6 +70,7 @@ def build_sac_parts(cfg: Mapping[str, Any], env: EnvBase, loss_class: type[Ensem
         action_spec=spec,
         alpha_init=optim["alpha_init"],
         loss_function=optim["loss_function"],
+        target_entropy=target_entropy(cfg),
         **loss_kwargs,
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
@@ -156,22 +157,25 @@ class SingleAgentPolicy(TensorDictModuleBase):
     bool: the actor's output was not finite and the prior's action was used).
 
     Args:
-        actor: the actor (an ensemble of one).
-        prior: the control prior.
-        prior_space: where the prior's action enters the pre-squash space.
+        ensemble_actor: the actor (an ensemble of one; named as BCF's for the critic diagnostics).
+        prior: the control prior (its ``space`` is where its Gaussian meets the policy's).
         out_keys: the subclass's own outputs.
     """
 
     modes: tuple[str, ...] = ("policy", "prior")
 
-    def __init__(self, actor: EnsembleActor, prior: ControlPrior, prior_space: str = "atanh", out_keys: tuple[NestedKey, ...] = ()) -> None:
+    def __init__(self, ensemble_actor: EnsembleActor, prior: ControlPrior, out_keys: tuple[NestedKey, ...] = ()) -> None:
         super().__init__()
-        self.actor = actor
+        self.ensemble_actor = ensemble_actor
         self.prior = prior
-        self.prior_space = prior_space
         self._mode = "policy"
-        self.in_keys = list(dict.fromkeys([*actor.in_keys, *prior.in_keys]))
-        self.out_keys = [*actor.out_keys, *out_keys, "fallback", "action"]
+        self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
+        self.out_keys = [*ensemble_actor.out_keys, *out_keys, "fallback", "action"]
+
+    @property
+    def prior_space(self) -> str:
+        """Where the prior's Gaussian meets the policy's (the prior's ``space``)."""
+        return self.prior.space
 
     @property
     def mode(self) -> str:
@@ -185,7 +189,7 @@ class SingleAgentPolicy(TensorDictModuleBase):
 
     def actor_gaussian(self, tensordict: TensorDictBase) -> EnsembleGaussians:
         """The actor's Gaussian for ``observation``, written to ``policy_loc``/``policy_scale``."""
-        out = self.actor.gaussians(tensordict.get(self.actor.in_keys[0]))
+        out = self.ensemble_actor.gaussians(tensordict.get(self.ensemble_actor.in_keys[0]))
         out.write(tensordict)
         return out
 

@@ -22,6 +22,12 @@ def unbatched_action_spec(env: EnvBase):
     return spec[(0,) * len(env.batch_size)] if env.batch_size else spec
 
 
+def target_entropy(cfg: Mapping[str, Any]) -> str | float:
+    """``optim.target_entropy``: ``"auto"`` (SAC's ``-|A|``) when null, else the number."""
+    value = cfg["optim"].get("target_entropy")
+    return "auto" if value is None else float(value)
+
+
 def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """The ensemble, the prior, the BCF policy and the ensemble SAC loss.
 
@@ -37,9 +43,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     actor_network = make_actor_network(
         members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
     )
-    policy = BCFPolicy(
-        EnsembleActor(actor_network, members), make_prior(cfg, env), prior_space=cfg["prior_space"], mode="bcf"
-    )
+    policy = BCFPolicy(EnsembleActor(actor_network, members), make_prior(cfg, env), mode="bcf")
     optim = cfg["optim"]
     loss = EnsembleSACLoss(
         make_ensemble_actor(actor_network, unbatched_spec),
@@ -48,6 +52,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
         action_spec=unbatched_spec,
         alpha_init=optim["alpha_init"],
         loss_function=optim["loss_function"],
+        target_entropy=target_entropy(cfg),
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
     return Agent(
@@ -61,4 +66,4 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     )
 
 
-ALGORITHM = Algorithm(name="bcf", build=build, modes=("policy", "bcf", "prior"))
+ALGORITHM = Algorithm(name="bcf", build=build, modes=("policy", "bcf", "prior"), deployed="bcf")

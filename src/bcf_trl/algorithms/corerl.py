@@ -101,8 +101,8 @@ class CoreRLPolicy(SingleAgentPolicy):
     training-time controller.
     """
 
-    def __init__(self, actor, prior: ControlPrior, critic: TwinCritic, lambda_max: float, steepness: float, gamma: float, prior_space: str = "atanh") -> None:
-        super().__init__(actor, prior, prior_space, out_keys=("prior_action", "prior_share", "corerl_q", "corerl_lambda"))
+    def __init__(self, actor, prior: ControlPrior, critic: TwinCritic, lambda_max: float, steepness: float, gamma: float) -> None:
+        super().__init__(actor, prior, out_keys=("prior_action", "prior_share", "corerl_q", "corerl_lambda"))
         self.critic = critic
         self.lambda_max, self.steepness, self.gamma = float(lambda_max), float(steepness), float(gamma)
 
@@ -122,7 +122,7 @@ class CoreRLPolicy(SingleAgentPolicy):
             tensordict.set("fallback", fallback)
             tensordict.set("action", action)
             return tensordict
-        observation = tensordict.get(self.actor.in_keys[0])
+        observation = tensordict.get(self.ensemble_actor.in_keys[0])
         policy_action, broken = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict)
         policy_mean, _ = self.finite_or_prior(torch.tanh(gaussian.policy_loc), tensordict)
         prior_action = self.prior.deterministic_action(tensordict)
@@ -143,7 +143,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     lambda_max = algo_number(cfg, "lambda_max", 0.0)
     steepness = algo_number(cfg, "steepness", 0.0, low_open=True)
     actor_network, actor, loss = build_sac_parts(cfg, env)
-    policy = CoreRLPolicy(actor, make_prior(cfg, env), TwinCritic(loss), lambda_max, steepness, cfg["optim"]["gamma"], cfg["prior_space"])
+    policy = CoreRLPolicy(actor, make_prior(cfg, env), TwinCritic(loss), lambda_max, steepness, cfg["optim"]["gamma"])
     diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean"), "corerl_lambda": ("corerl_lambda", "mean")}
     return finish_agent(cfg, actor_network, policy, loss, diagnostics=diagnostics, env_transform=LastReward)
 

@@ -58,13 +58,13 @@ class IBRLPolicy(SingleAgentPolicy):
     executed, else 0) besides the base keys.
     """
 
-    def __init__(self, actor, prior: ControlPrior, critic: TwinCritic, prior_space: str = "atanh") -> None:
-        super().__init__(actor, prior, prior_space, out_keys=("prior_action", "prior_share"))
+    def __init__(self, actor, prior: ControlPrior, critic: TwinCritic) -> None:
+        super().__init__(actor, prior, out_keys=("prior_action", "prior_share"))
         self.critic = critic
 
     def act(self, tensordict: TensorDictBase) -> TensorDictBase:
         gaussian = self.actor_gaussian(tensordict)
-        observation = tensordict.get(self.actor.in_keys[0])
+        observation = tensordict.get(self.ensemble_actor.in_keys[0])
         prior_action = self.prior.deterministic_action(tensordict)
         policy_action, broken = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict)
         prior_ok = torch.isfinite(prior_action).all(-1, keepdim=True)
@@ -93,7 +93,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """One SAC agent that competes with the prior's action at every step."""
     actor_network, actor, loss = build_sac_parts(cfg, env, IBRLSACLoss)
     prior = make_prior(cfg, env)
-    policy = IBRLPolicy(actor, prior, TwinCritic(loss), cfg["prior_space"])
+    policy = IBRLPolicy(actor, prior, TwinCritic(loss))
     diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean")}
     return finish_agent(cfg, actor_network, policy, loss, transition_keys=(("next", "prior_action"),), annotate=NextPriorAction(prior), diagnostics=diagnostics)
 

@@ -1,13 +1,13 @@
 """SAC regularised toward the control prior by a KL divergence (the original BCF code's ``use_kl``).
 
 SAC's entropy term is replaced by ``beta * KL(prior(s) || pi(s))``, both
-Gaussians in the policy's pre-squash space (the prior's mean mapped by
-:func:`~bcf_trl.fusion.prior_to_presquash`): in the actor loss,
+Gaussians in the policy's pre-squash space (the prior's Gaussian in its
+fusion space, ``prior_presquash_loc``/``prior_presquash_scale``, as BCF fuses it): in the actor loss,
 ``beta * KL(prior(s) || pi(s)) - min_i Q_i(s, a)``, and in the soft target,
 ``V(s') = min_i Q'_i(s', a') - beta * KL(prior(s') || pi(s'))``. ``beta`` is
 tuned toward ``algo.target_kl`` as SAC tunes alpha toward its target entropy:
 ``loss_beta = -log(beta) * (KL - target_kl)`` raises beta while the policy
-strays further from the prior than the target. The prior's loc/scale at s
+strays further from the prior than the target. The prior's Gaussian at s
 (computed by the collector's policy) and at s' (computed when the batch is
 stored) are kept in the buffer, so the prior is not re-run per update. The
 policy acts and deploys like SAC's.
@@ -29,10 +29,12 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
 from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, algo_number, build_sac_parts, finish_agent
-from bcf_trl.fusion import prior_to_presquash
 from bcf_trl.losses import EnsembleSACLoss
 from bcf_trl.policies import squash_sample
 from bcf_trl.priors.base import ControlPrior
+
+# The prior's Gaussian where it meets the policy's (ControlPrior.space), at s and s'.
+PRIOR_LOC, PRIOR_SCALE = "prior_presquash_loc", "prior_presquash_scale"
 
 
 def gaussian_kl(loc_p: torch.Tensor, scale_p: torch.Tensor, loc_q: torch.Tensor, scale_q: torch.Tensor) -> torch.Tensor:
@@ -48,18 +50,16 @@ class KLRegularisedSACLoss(EnsembleSACLoss):
         actor_network, qvalue_network, members: as :class:`EnsembleSACLoss`.
         target_kl: the KL (nats, summed over actions) beta is tuned toward.
         beta_init: initial beta (> 0).
-        prior_space: how ``prior_loc`` (an action in [-1, 1]) maps to the pre-squash space.
         **kwargs: forwarded to :class:`EnsembleSACLoss`.
 
-    Reads ``prior_loc``, ``prior_scale`` and their ``("next", ...)`` twins
+    Reads ``prior_presquash_loc``, ``prior_presquash_scale`` and their ``("next", ...)`` twins
     besides SAC's keys. Outputs ``loss_actor``, ``loss_qvalue``, ``loss_beta``
     (scalars summed over members), ``beta`` and ``kl`` (``[M]``).
     """
 
-    def __init__(self, actor_network, qvalue_network, members: int, target_kl: float, beta_init: float = 1.0, prior_space: str = "atanh", **kwargs) -> None:
+    def __init__(self, actor_network, qvalue_network, members: int, target_kl: float, beta_init: float = 1.0, **kwargs) -> None:
         super().__init__(actor_network, qvalue_network, members, **kwargs)
         self.target_kl = float(target_kl)
-        self.prior_space = prior_space
         self.register_parameter("log_beta", nn.Parameter(torch.full((members, 1), math.log(beta_init))))
 
     @property
@@ -68,7 +68,7 @@ class KLRegularisedSACLoss(EnsembleSACLoss):
         return self.log_beta.detach().exp()
 
     def _prior(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        return prior_to_presquash(tensordict.get("prior_loc"), self.prior_space), tensordict.get("prior_scale")
+        return tensordict.get(PRIOR_LOC), tensordict.get(PRIOR_SCALE)
 
     def _policy(self, tensordict: TensorDictBase):
         """The actor's distribution, its reparameterised sample, log-prob and pre-squash ``(loc, scale)``."""
@@ -90,7 +90,7 @@ class KLRegularisedSACLoss(EnsembleSACLoss):
             return self.value_estimator.value_estimate(tensordict).squeeze(-1)
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        td = tensordict.select(*self.actor_network.in_keys, "prior_loc", "prior_scale", strict=False).copy()
+        td = tensordict.select(*self.actor_network.in_keys, PRIOR_LOC, PRIOR_SCALE, strict=False).copy()
         action, log_prob, loc, scale = self._policy(td)
         kl = gaussian_kl(*self._prior(td), loc, scale)
         td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False)
@@ -116,10 +116,10 @@ class KLRegularisedSACLoss(EnsembleSACLoss):
 
 
 class KLPolicy(SingleAgentPolicy):
-    """SAC's actor, plus the prior's Gaussian at s for the buffer (``prior_loc``/``prior_scale``)."""
+    """SAC's actor, plus the prior's Gaussian at s for the buffer (``prior_presquash_loc``/``_scale``)."""
 
-    def __init__(self, actor, prior: ControlPrior, prior_space: str = "atanh") -> None:
-        super().__init__(actor, prior, prior_space, out_keys=("prior_loc", "prior_scale"))
+    def __init__(self, actor, prior: ControlPrior) -> None:
+        super().__init__(actor, prior, out_keys=("prior_loc", "prior_scale", PRIOR_LOC, PRIOR_SCALE))
 
     def act(self, tensordict: TensorDictBase) -> TensorDictBase:
         gaussian = self.actor_gaussian(tensordict)
@@ -131,7 +131,7 @@ class KLPolicy(SingleAgentPolicy):
 
 
 class NextPrior:
-    """Adds the prior's Gaussian at ``s'`` to a collected batch: ``("next", "prior_loc"/"prior_scale")``."""
+    """Adds the prior's pre-squash Gaussian at ``s'`` to a collected batch: ``("next", "prior_presquash_loc"/"_scale")``."""
 
     def __init__(self, prior: ControlPrior) -> None:
         self.prior = prior
@@ -139,8 +139,8 @@ class NextPrior:
     @torch.no_grad()
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
         gaussian = self.prior.moments(data.get("next"))
-        data.set(("next", "prior_loc"), gaussian.loc)
-        data.set(("next", "prior_scale"), gaussian.scale)
+        data.set(("next", PRIOR_LOC), gaussian.presquash_loc)
+        data.set(("next", PRIOR_SCALE), gaussian.presquash_scale)
         return data
 
 
@@ -148,10 +148,10 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """One SAC agent with the KL term of ``algo.target_kl`` / ``algo.beta_init``."""
     target_kl = algo_number(cfg, "target_kl", 0.0, low_open=True)
     beta_init = algo_number(cfg, "beta_init", 0.0, low_open=True)
-    actor_network, actor, loss = build_sac_parts(cfg, env, KLRegularisedSACLoss, target_kl=target_kl, beta_init=beta_init, prior_space=cfg["prior_space"])
+    actor_network, actor, loss = build_sac_parts(cfg, env, KLRegularisedSACLoss, target_kl=target_kl, beta_init=beta_init)
     prior = make_prior(cfg, env)
-    policy = KLPolicy(actor, prior, cfg["prior_space"])
-    keys = ("prior_loc", "prior_scale", ("next", "prior_loc"), ("next", "prior_scale"))
+    policy = KLPolicy(actor, prior)
+    keys = (PRIOR_LOC, PRIOR_SCALE, ("next", PRIOR_LOC), ("next", PRIOR_SCALE))
     return finish_agent(cfg, actor_network, policy, loss, transition_keys=keys, annotate=NextPrior(prior), diagnostics=SINGLE_DIAGNOSTICS)
 
 

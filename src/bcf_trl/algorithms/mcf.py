@@ -23,7 +23,7 @@ from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
 from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, algo_number, build_sac_parts, finish_agent
 from bcf_trl.exceptions import ConfigError
-from bcf_trl.fusion import fuse_gaussians, prior_to_presquash
+from bcf_trl.fusion import fuse_gaussians
 from bcf_trl.policies import squash_sample
 
 SCHEDULES = ("exponential", "inverse_sigmoid")
@@ -57,13 +57,14 @@ def alpha_schedule(frames: int, decay_frames: int, floor: float, schedule: str =
 class MCFPolicy(SingleAgentPolicy):
     """Acts with the weighted product of the prior's and the actor's Gaussians.
 
-    Writes ``prior_loc``/``prior_scale`` (the prior's Gaussian), ``loc``/``scale``
+    Writes the prior's Gaussian (``prior_loc``/``prior_scale`` in action units,
+    ``prior_presquash_loc``/``prior_presquash_scale`` in the fusion space), ``loc``/``scale``
     (the fused pre-squash Gaussian), ``prior_share`` (the prior's fraction of
     the fused precision) and ``mcf_alpha`` (the gate), besides the base keys.
     """
 
-    def __init__(self, actor, prior, schedule: dict[str, Any], prior_space: str = "atanh") -> None:
-        super().__init__(actor, prior, prior_space, out_keys=("prior_loc", "prior_scale", "loc", "scale", "prior_share", "mcf_alpha"))
+    def __init__(self, actor, prior, schedule: dict[str, Any]) -> None:
+        super().__init__(actor, prior, out_keys=("prior_loc", "prior_scale", "prior_presquash_loc", "prior_presquash_scale", "loc", "scale", "prior_share", "mcf_alpha"))
         self.schedule = dict(schedule)
         self.alpha = 1.0
 
@@ -75,14 +76,15 @@ class MCFPolicy(SingleAgentPolicy):
         gaussian = self.actor_gaussian(tensordict)
         prior = self.prior.moments(tensordict)
         prior.write(tensordict)
-        prior_loc = prior_to_presquash(prior.loc, self.prior_space)
+        # The prior's Gaussian in the fusion space, as BCF fuses it.
+        prior_loc, prior_scale = prior.presquash_loc, prior.presquash_scale
         # A broken actor gets weight 0 where it broke: the prior's Gaussian acts alone.
         finite = gaussian.finite.expand_as(prior_loc)
         policy_loc = torch.where(finite, gaussian.policy_loc, torch.zeros_like(prior_loc))
         policy_scale = torch.where(finite, gaussian.policy_scale, torch.ones_like(prior_loc))
         weights = torch.stack([torch.full_like(prior_loc, self.alpha), torch.where(finite, 1.0 - self.alpha, 0.0)])
-        loc, scale = fuse_gaussians(torch.stack([prior_loc, policy_loc]), torch.stack([prior.scale, policy_scale]), weights=weights)
-        share = weights[0] * scale.square() / prior.scale.square()
+        loc, scale = fuse_gaussians(torch.stack([prior_loc, policy_loc]), torch.stack([prior_scale, policy_scale]), weights=weights)
+        share = weights[0] * scale.square() / prior_scale.square()
         action, broken = self.finite_or_prior(squash_sample(loc, scale), tensordict)
         tensordict.set("loc", loc)
         tensordict.set("scale", scale)
@@ -108,7 +110,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
         "steepness": algo_number(cfg, "steepness", 0.0, low_open=True),
     }
     actor_network, actor, loss = build_sac_parts(cfg, env)
-    policy = MCFPolicy(actor, make_prior(cfg, env), schedule, cfg["prior_space"])
+    policy = MCFPolicy(actor, make_prior(cfg, env), schedule)
     diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean"), "mcf_alpha": ("mcf_alpha", "mean")}
     return finish_agent(cfg, actor_network, policy, loss, diagnostics=diagnostics, set_frames=policy.set_frames)
 

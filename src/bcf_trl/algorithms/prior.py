@@ -9,4 +9,4 @@ from __future__ import annotations
 from bcf_trl.algorithms._base import Algorithm
 from bcf_trl.algorithms.bcf import build
 
-ALGORITHM = Algorithm(name="prior", build=build, modes=("prior",), trainable=False)
+ALGORITHM = Algorithm(name="prior", build=build, modes=("prior",), trainable=False, deployed="prior")

@@ -31,8 +31,8 @@ class ResidualPolicy(SingleAgentPolicy):
     ``prior_action`` and ``action = clip(prior_action + residual, -1, 1)``.
     """
 
-    def __init__(self, actor, prior, prior_space: str = "atanh") -> None:
-        super().__init__(actor, prior, prior_space, out_keys=("residual", "prior_action"))
+    def __init__(self, actor, prior) -> None:
+        super().__init__(actor, prior, out_keys=("residual", "prior_action"))
 
     def act(self, tensordict: TensorDictBase) -> TensorDictBase:
         gaussian = self.actor_gaussian(tensordict)
@@ -55,7 +55,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     actor_network, actor, loss = build_sac_parts(cfg, env)
     # The loss's actor shares actor_network, so both see the near-zero start.
     start_near_zero(actor_network, init_std)
-    policy = ResidualPolicy(actor, make_prior(cfg, env), cfg["prior_space"])
+    policy = ResidualPolicy(actor, make_prior(cfg, env))
     return finish_agent(cfg, actor_network, policy, loss, action_key="residual")
 
 

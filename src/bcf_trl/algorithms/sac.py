@@ -29,14 +29,14 @@ class SACPolicy(SingleAgentPolicy):
     """SAC's collector policy: uniform actions for the first ``random_frames`` frames, then the actor.
 
     Args:
-        actor, prior, prior_space: see :class:`SingleAgentPolicy` (the prior
+        actor, prior: see :class:`SingleAgentPolicy` (the prior
             serves the ``prior`` mode and the fallback only).
         action_spec: one world's action spec; the uniform actions are drawn from it.
         random_frames: frames of uniform actions at the start of training.
     """
 
-    def __init__(self, actor, prior, action_spec, random_frames: int = 0, prior_space: str = "atanh") -> None:
-        super().__init__(actor, prior, prior_space)
+    def __init__(self, actor, prior, action_spec, random_frames: int = 0) -> None:
+        super().__init__(actor, prior)
         self.action_spec = action_spec
         self.random_frames = int(random_frames)
         self.uniform = self.random_frames > 0
@@ -64,7 +64,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     if random_frames % per_batch:
         raise ConfigError(f"optim.random_frames: must be a multiple of collector.frames_per_batch ({per_batch}), got {random_frames}")
     actor_network, actor, loss = build_sac_parts(cfg, env)
-    policy = SACPolicy(actor, make_prior(cfg, env), unbatched_action_spec(env), random_frames, cfg["prior_space"])
+    policy = SACPolicy(actor, make_prior(cfg, env), unbatched_action_spec(env), random_frames)
     return finish_agent(cfg, actor_network, policy, loss, set_frames=policy.set_frames)
 
 

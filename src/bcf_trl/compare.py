@@ -1,0 +1,174 @@
+"""Comparison of algorithms from their run folders: learning curves and a summary table.
+
+The run folders are ordinary ones of ``recipes/bcf_sac.py`` (``config.yaml``,
+``metrics.csv``, ``eval.json``), one per algorithm and seed, for one task.
+Each algorithm is scored by the controller it deploys
+(:attr:`~bcf_trl.algorithms._base.Algorithm.deployed`: ``bcf`` for BCF,
+``policy`` for the baselines); the prior's level is the ``prior`` mode of the
+same evaluation episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+from bcf_trl.algorithms import get_algorithm  # noqa: E402
+from bcf_trl.metrics_log import read_metrics  # noqa: E402
+
+QUALITY = {"nav": "spl", "panda": "manipulability_mean"}
+# Training-time failures: collisions on nav, collisions and joint-limit hits on the Panda.
+FAILURES = {"nav": ("train/collisions",), "panda": ("train/collisions", "train/joint_limits")}
+
+
+def load_run(run_dir: Path) -> dict[str, Any]:
+    """One run folder: its algorithm, seed, env, metric rows and final evaluation."""
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    algo = cfg["algo"]["name"]
+    return {
+        "dir": run_dir,
+        "algo": algo,
+        "seed": cfg["seed"],
+        "env": cfg["env"]["name"],
+        "deployed": get_algorithm(algo).deployed,
+        "rows": read_metrics(run_dir / "metrics.csv"),
+        "eval": json.loads((run_dir / "eval.json").read_text()),
+    }
+
+
+def find_runs(root: str | Path) -> list[dict[str, Any]]:
+    """Every finished run folder (one with ``eval.json``) under ``root``."""
+    return [load_run(p.parent) for p in sorted(Path(root).rglob("eval.json")) if (p.parent / "metrics.csv").is_file()]
+
+
+def curve(run: dict[str, Any], mode: str, metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames, values)`` of ``eval/<mode>/<metric>`` over the run's evaluations."""
+    key = f"eval/{mode}/{metric}"
+    points = [(r["frames"], r[key]) for r in run["rows"] if key in r and not math.isnan(r[key])]
+    frames, values = (np.array(v, dtype=float) for v in zip(*points)) if points else (np.zeros(0), np.zeros(0))
+    return frames, values
+
+
+def _seed_curves(runs: Sequence[dict[str, Any]], metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluation frames all seeds share and ``[seeds, frames]`` values of the deployed mode."""
+    curves = [curve(r, r["deployed"], metric) for r in runs]
+    common = sorted(set.intersection(*(set(f.tolist()) for f, _ in curves))) if curves else []
+    values = np.array([[v[list(f).index(x)] for x in common] for f, v in curves])
+    return np.array(common), values
+
+
+def prior_level(runs: Sequence[dict[str, Any]], metric: str) -> float:
+    """The prior's score on the final evaluation episodes, averaged over the runs."""
+    values = [r["eval"]["modes"]["prior"][metric] for r in runs if "prior" in r["eval"]["modes"]]
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else math.nan
+
+
+def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per algorithm: final score (mean and std over seeds), gain over the prior,
+    frames to reach the prior's success rate, training failures and frames/s."""
+    env = runs[0]["env"]
+    quality = QUALITY[env]
+    prior_success, prior_quality = prior_level(runs, "success_rate"), prior_level(runs, quality)
+    rows = []
+    for algo in dict.fromkeys(r["algo"] for r in runs):
+        group = [r for r in runs if r["algo"] == algo]
+        final = [r["eval"]["modes"][r["deployed"]] for r in group]
+        success = np.array([f["success_rate"] for f in final], dtype=float)
+        score = np.array([np.nan if f.get(quality) is None else f[quality] for f in final], dtype=float)
+        frames, values = _seed_curves(group, "success_rate")
+        mean_curve = values.mean(0) if values.size else values
+        reached = [x for x, v in zip(frames, mean_curve) if v >= prior_success]
+        failures = [sum(np.nansum([row.get(k, np.nan) for row in r["rows"]]) for k in FAILURES[env]) for r in group]
+        fps = [next((row["time/frames_per_s"] for row in reversed(r["rows"]) if not math.isnan(row.get("time/frames_per_s", math.nan))), math.nan) for r in group]
+        rows.append({
+            "algo": algo,
+            "mode": group[0]["deployed"],
+            "seeds": len(group),
+            "frames": int(group[0]["eval"]["frames"]),
+            "success_mean": float(success.mean()),
+            "success_std": float(success.std()),
+            f"{quality}_mean": float(np.nanmean(score)) if np.isfinite(score).any() else None,
+            f"{quality}_std": float(np.nanstd(score)) if np.isfinite(score).any() else None,
+            "success_gain_over_prior": float(success.mean() - prior_success),
+            "frames_to_prior_level": int(reached[0]) if reached else None,
+            "training_failures_mean": float(np.mean(failures)),
+            "frames_per_s_mean": float(np.nanmean(fps)) if np.isfinite(fps).any() else None,
+        })
+    rows.append({"algo": "prior", "mode": "prior", "success_mean": prior_success, f"{quality}_mean": prior_quality})
+    return rows
+
+
+def format_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The summary as a markdown table (``-`` for what does not apply)."""
+    columns = list(dict.fromkeys(k for row in rows for k in row))
+
+    def cell(value: Any) -> str:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
+        return f"{value:.3f}" if isinstance(value, float) else str(value)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(cell(row.get(c)) for c in columns) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path:
+    """Learning curves of the deployed controllers: success rate and the task's quality metric
+    (SPL on nav, manipulability on the Panda) against frames, mean +- std over seeds, the prior dashed."""
+    env = runs[0]["env"]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, metric in zip(axes, ("success_rate", QUALITY[env])):
+        for index, algo in enumerate(dict.fromkeys(r["algo"] for r in runs)):
+            group = [r for r in runs if r["algo"] == algo]
+            frames, values = _seed_curves(group, metric)
+            if not frames.size:
+                continue
+            mean, std = values.mean(0), values.std(0)
+            colour = f"C{index}"
+            ax.plot(frames, mean, marker="o", ms=3, color=colour, label=f"{algo} ({group[0]['deployed']}, {len(group)} seeds)")
+            ax.fill_between(frames, mean - std, mean + std, color=colour, alpha=0.2)
+        level = prior_level(runs, metric)
+        if math.isfinite(level):
+            ax.axhline(level, color="k", ls="--", lw=1.2, label="prior")
+        ax.set_xlabel("frames")
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{env}: deployed controller on the evaluation episodes (mean +- std over seeds)")
+    fig.tight_layout()
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+    return out_png
+
+
+def write_comparison(root: str | Path, out_dir: str | Path | None = None) -> dict[str, dict[str, Path]]:
+    """Per env under ``root``: ``compare_<env>.png``, ``compare_<env>.md`` and ``compare_<env>.json`` in ``out_dir`` (default ``root``)."""
+    runs = find_runs(root)
+    if not runs:
+        raise FileNotFoundError(f"no finished run folder (with eval.json) under {str(root)!r}")
+    out_dir = Path(out_dir or root)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = {}
+    for env in dict.fromkeys(r["env"] for r in runs):
+        group = [r for r in runs if r["env"] == env]
+        rows = summarise(group)
+        (out_dir / f"compare_{env}.json").write_text(json.dumps(rows, indent=2))
+        (out_dir / f"compare_{env}.md").write_text(format_markdown(rows) + "\n")
+        written[env] = {
+            "figure": plot_comparison(group, out_dir / f"compare_{env}.png"),
+            "table": out_dir / f"compare_{env}.md",
+            "json": out_dir / f"compare_{env}.json",
+        }
+    return written
