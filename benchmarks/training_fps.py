@@ -1,11 +1,13 @@
-"""End-to-end training frames per second (collection + prior + updates) per task and ensemble size.
+"""End-to-end training frames per second (collection + prior + updates) per task, algorithm and ensemble size.
 
 Runs the recipe's Trainer for ``--frames`` frames with the default
-configuration (UTD, batch, networks, N = 32 Monte-Carlo samples) and reports
+configuration of each algorithm (UTD, batch, networks, N = 32 Monte-Carlo
+samples; ``--members`` applies to BCF, the baselines train one agent) and reports
 frames/s between the end of the warm-up and the last logged step: collection,
 the Monte-Carlo prior and the gradient updates, not the final evaluation. Evaluation during the run is disabled.
 
     python benchmarks/training_fps.py --frames 3000 --members 10 1
+    python benchmarks/training_fps.py --frames 3000 --algos bcf sac residual kl corerl mcf ibrl --members 10
 
 Prints one JSON object as its last line.
 """
@@ -27,10 +29,12 @@ from bcf_trl.training import Trainer
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
 
 
-def frames_per_second(env: str, members: int, frames: int, warmup: int) -> float:
+def frames_per_second(env: str, members: int | None, frames: int, warmup: int, algo: str = "bcf") -> float:
+    """Frames/s of one training run (``members=None``: the algorithm's own ensemble size)."""
     overrides = [
         f"env={env}",
-        f"members={members}",
+        f"algo={algo}",
+        *([f"members={members}"] if members is not None else []),
         f"collector.total_frames={frames}",
         f"optim.warmup_frames={warmup}",
         f"eval.every_frames={frames * 100}",
@@ -57,12 +61,17 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--envs", nargs="+", default=["nav", "panda"])
-    parser.add_argument("--members", type=int, nargs="+", default=[10, 1])
+    parser.add_argument("--members", type=int, nargs="+", default=[10, 1], help="BCF's ensemble sizes")
+    parser.add_argument("--algos", nargs="+", default=["bcf"], help="algorithms of bcf_trl.algorithms (trainable ones)")
     args = parser.parse_args()
     result = {"frames": args.frames, "warmup_frames": args.warmup}
     for env in args.envs:
-        for members in args.members:
-            result[f"{env}_m{members}_frames_per_s"] = frames_per_second(env, members, args.frames, args.warmup)
+        for algo in args.algos:
+            if algo == "bcf":
+                for members in args.members:
+                    result[f"{env}_m{members}_frames_per_s"] = frames_per_second(env, members, args.frames, args.warmup)
+            else:
+                result[f"{env}_{algo}_frames_per_s"] = frames_per_second(env, None, args.frames, args.warmup, algo)
     print(json.dumps(result))
 
 

@@ -293,7 +293,8 @@ def load(
 
     Raises:
         CheckpointError: the file is missing, unreadable or not a bcf_trl checkpoint.
-        ConfigError: a bad ``env_options`` field, or ``compiled`` and torch.compile failed.
+        ConfigError: a bad ``env_options`` field, a checkpoint of another algorithm
+            than BCF, or ``compiled`` and torch.compile failed.
     """
     state = load_checkpoint(checkpoint)
     cfg = dict(state["config"])
@@ -306,6 +307,10 @@ def load(
         env_cfg.update(env_options)
     cfg["env"] = env_cfg
     validate_task(cfg)
+    if cfg["algo"]["name"] != "bcf":
+        # DeployedBCF runs BCF's tensor-level step; the baselines deploy through their collector
+        # policy in mode "policy" (recipes/evaluate.py evaluates their checkpoints).
+        raise ConfigError(f"algo: deploy.load serves BCF checkpoints; this one is algo={cfg['algo']['name']} (evaluate it with recipes/evaluate.py)")
     # One world, never stepped: only its specs and constants are used.
     env = make_env(env_cfg["name"], **{**{k: v for k, v in env_cfg.items() if k != "name"}, "batch_size": [1]})
     agent = make_agent(cfg, env)
