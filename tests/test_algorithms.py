@@ -82,6 +82,8 @@ def test_every_algorithm_has_a_yaml_and_the_yaml_files_are_the_registry():
         (["algo=mcf", "algo.alpha_floor=0"], "algo.alpha_floor"),
         (["algo=corerl", "algo.steepness=-1"], "algo.steepness"),
         (["algo=residual", "algo.init_std=0"], "algo.init_std"),
+        (["algo=ibrl", "collector.workers=2"], "collector.workers"),
+        (["algo=mcf", "collector.workers=2"], "collector.workers"),
     ],
 )
 def test_bad_algorithm_fields_are_named(overrides, field):

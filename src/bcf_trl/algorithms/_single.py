@@ -35,6 +35,13 @@ def require_one_member(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(f"members: algo={cfg['algo']['name']} trains one SAC agent (members=1), got {cfg['members']}")
 
 
+def require_one_process(cfg: Mapping[str, Any], reason: str) -> None:
+    """Worker processes act with copies of the policy that receive only its weights: a policy that
+    reads the loss's critic or the frame count must run in the training process (``collector.workers=1``)."""
+    if cfg["collector"]["workers"] != 1:
+        raise ConfigError(f"collector.workers: algo={cfg['algo']['name']} needs workers=1 ({reason}), got {cfg['collector']['workers']}")
+
+
 def algo_number(cfg: Mapping[str, Any], key: str, low: float, high: float = math.inf, low_open: bool = False, high_open: bool = False) -> float:
     """``cfg.algo.<key>``, checked to lie in the interval; a ConfigError names the field otherwise."""
     value = cfg["algo"].get(key)

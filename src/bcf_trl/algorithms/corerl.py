@@ -33,7 +33,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 
 from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
-from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, TwinCritic, algo_number, build_sac_parts, finish_agent
+from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, TwinCritic, algo_number, build_sac_parts, finish_agent, require_one_process
 from bcf_trl.policies import squash_sample
 from bcf_trl.priors.base import ControlPrior
 
@@ -142,6 +142,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """One SAC agent mixed with the prior by CORE-RL's lambda (``algo.lambda_max``, ``algo.steepness``)."""
     lambda_max = algo_number(cfg, "lambda_max", 0.0)
     steepness = algo_number(cfg, "steepness", 0.0, low_open=True)
+    require_one_process(cfg, "its policy reads the critic")
     actor_network, actor, loss = build_sac_parts(cfg, env)
     policy = CoreRLPolicy(actor, make_prior(cfg, env), TwinCritic(loss), lambda_max, steepness, cfg["optim"]["gamma"])
     diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean"), "corerl_lambda": ("corerl_lambda", "mean")}

@@ -23,7 +23,7 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 
 from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
-from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, TwinCritic, build_sac_parts, finish_agent
+from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, TwinCritic, build_sac_parts, finish_agent, require_one_process
 from bcf_trl.losses import EnsembleSACLoss
 from bcf_trl.policies import squash_sample
 from bcf_trl.priors.base import ControlPrior
@@ -91,6 +91,7 @@ class NextPriorAction:
 
 def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """One SAC agent that competes with the prior's action at every step."""
+    require_one_process(cfg, "its policy reads the critics")
     actor_network, actor, loss = build_sac_parts(cfg, env, IBRLSACLoss)
     prior = make_prior(cfg, env)
     policy = IBRLPolicy(actor, prior, TwinCritic(loss))

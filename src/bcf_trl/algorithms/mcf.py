@@ -21,7 +21,7 @@ from torchrl.envs import EnvBase
 
 from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
-from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, algo_number, build_sac_parts, finish_agent
+from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, algo_number, build_sac_parts, finish_agent, require_one_process
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import fuse_gaussians
 from bcf_trl.policies import squash_sample
@@ -109,6 +109,7 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
         "schedule": algo["schedule"],
         "steepness": algo_number(cfg, "steepness", 0.0, low_open=True),
     }
+    require_one_process(cfg, "its gate follows the frame count")
     actor_network, actor, loss = build_sac_parts(cfg, env)
     policy = MCFPolicy(actor, make_prior(cfg, env), schedule)
     diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean"), "mcf_alpha": ("mcf_alpha", "mean")}

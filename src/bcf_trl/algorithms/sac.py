@@ -19,7 +19,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 
 from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
-from bcf_trl.algorithms._single import SingleAgentPolicy, build_sac_parts, finish_agent
+from bcf_trl.algorithms._single import SingleAgentPolicy, build_sac_parts, finish_agent, require_one_process
 from bcf_trl.algorithms.bcf import unbatched_action_spec
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.policies import squash_sample
@@ -63,6 +63,8 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     per_batch = cfg["collector"]["frames_per_batch"]
     if random_frames % per_batch:
         raise ConfigError(f"optim.random_frames: must be a multiple of collector.frames_per_batch ({per_batch}), got {random_frames}")
+    if random_frames:
+        require_one_process(cfg, "its uniform initial frames follow the frame count")
     actor_network, actor, loss = build_sac_parts(cfg, env)
     policy = SACPolicy(actor, make_prior(cfg, env), unbatched_action_spec(env), random_frames)
     return finish_agent(cfg, actor_network, policy, loss, set_frames=policy.set_frames)
