@@ -48,6 +48,7 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
     agent = make_agent(agent_cfg, env)
     if state is not None:
         agent.load_state_dict(state["agent"])
+        agent.tell_frames(int(state["frames"]))  # schedules (MCF's gate) at the checkpoint's frame count
     summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=bool(cfg.get("plot")))
     result = {
         "env": agent_cfg["env"]["name"],
