@@ -74,6 +74,7 @@ def build_sac_parts(cfg: Mapping[str, Any], env: EnvBase, loss_class: type[Ensem
         make_ensemble_actor(actor_network, spec),
         make_ensemble_critic(1, obs_dim, action_dim, tuple(network["critic_hidden"])),
         members=1,
+        bc_weight=float(optim.get("bc_weight", 0.0)),
         action_spec=spec,
         alpha_init=optim["alpha_init"],
         loss_function=optim["loss_function"],

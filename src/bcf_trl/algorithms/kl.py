@@ -29,6 +29,7 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from bcf_trl.agent import Agent, make_prior
 from bcf_trl.algorithms._base import Algorithm
 from bcf_trl.algorithms._single import SINGLE_DIAGNOSTICS, SingleAgentPolicy, algo_number, build_sac_parts, finish_agent
+from bcf_trl.exceptions import ConfigError
 from bcf_trl.losses import EnsembleSACLoss
 from bcf_trl.policies import squash_sample
 from bcf_trl.priors.base import ControlPrior
@@ -146,6 +147,8 @@ class NextPrior:
 
 def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """One SAC agent with the KL term of ``algo.target_kl`` / ``algo.beta_init``."""
+    if cfg["optim"].get("bc_weight", 0.0):
+        raise ConfigError(f"optim.bc_weight: algo=kl's actor loss has the KL term instead (use 0), got {cfg['optim']['bc_weight']}")
     target_kl = algo_number(cfg, "target_kl", 0.0, low_open=True)
     beta_init = algo_number(cfg, "beta_init", 0.0, low_open=True)
     actor_network, actor, loss = build_sac_parts(cfg, env, KLRegularisedSACLoss, target_kl=target_kl, beta_init=beta_init)
