@@ -1,7 +1,8 @@
-"""End-to-end training frames per second (collection + prior + updates) per task and ensemble size.
+"""End-to-end training frames per second (collection + prior + updates) per task, algorithm and ensemble size.
 
 Runs the recipe's Trainer for ``--frames`` frames with the default
-configuration (UTD, batch, networks, N = 32 Monte-Carlo samples) and reports
+configuration of each algorithm (UTD, batch, networks, N = 32 Monte-Carlo
+samples; ``--members`` applies to BCF, the baselines train one agent) and reports
 frames/s between the end of the warm-up and the last logged step: collection,
 the Monte-Carlo prior and the gradient updates, not the final evaluation.
 Evaluation during the run is disabled.
@@ -17,6 +18,7 @@ in bf16 when the update uses bf16.
 
     python benchmarks/training_fps.py --frames 3000 --members 10 1
     python benchmarks/training_fps.py --envs nav --members 10 --set optim.precision=bf16
+    python benchmarks/training_fps.py --frames 3000 --algos bcf sac residual kl corerl mcf ibrl --members 10
 
 Prints one JSON object as its last line.
 """
@@ -74,7 +76,7 @@ def bmm_gflops(members: int, dtype: torch.dtype) -> float:
 
 def update_gflop(trainer: Trainer) -> float:
     """Matmul GFLOP of one update (fp32 counting, whatever the precision)."""
-    members, batch = trainer.cfg["members"], trainer.cfg["optim"]["batch_size"]
+    members, batch = trainer.agent.members, trainer.cfg["optim"]["batch_size"]
     sample = trainer.buffer.sample(members * batch).reshape(members, batch)
     counter = MatmulFlopCounter()
     with counter:
@@ -82,10 +84,12 @@ def update_gflop(trainer: Trainer) -> float:
     return counter.flops / 1e9
 
 
-def measure(env: str, members: int, frames: int, warmup: int, extra: list[str]) -> dict:
+def measure(env: str, members: int | None, frames: int, warmup: int, extra: list[str], algo: str = "bcf") -> dict:
+    """One training run's frames/s and where its time went (``members=None``: the algorithm's own ensemble size)."""
     overrides = [
         f"env={env}",
-        f"members={members}",
+        f"algo={algo}",
+        *([f"members={members}"] if members is not None else []),
         f"collector.total_frames={frames}",
         f"optim.warmup_frames={warmup}",
         f"eval.every_frames={frames * 100}",
@@ -104,7 +108,8 @@ def measure(env: str, members: int, frames: int, warmup: int, extra: list[str]) 
         timers = Timers()
         timers.wrap(trainer.update_step, "step", "update")
         timers.wrap(trainer.agent.policy, "forward", "bcf_action")
-        timers.wrap(trainer.agent.policy.prior, "moments", "prior")
+        if hasattr(trainer.agent.policy, "prior"):
+            timers.wrap(trainer.agent.policy.prior, "moments", "prior")
         timers.wrap(trainer.train_env, "_step", "env_step")
         # Timing starts with the first logged row at the warm-up's end, where the
         # frames/s window starts; the first update (and a compile) happens before it.
@@ -135,9 +140,9 @@ def measure(env: str, members: int, frames: int, warmup: int, extra: list[str]) 
     per_frame = {k: 1e3 * v / window_frames for k, v in timers.seconds.items()}
     per_frame["other"] = 1e3 * seconds / window_frames - per_frame["update"] - per_frame["bcf_action"] - per_frame["env_step"]
     precision = trainer.update_step.precision
-    rates = {"fp32": bmm_gflops(members, torch.float32)}
+    rates = {"fp32": bmm_gflops(trainer.agent.members, torch.float32)}
     if precision == "bf16":
-        rates["bf16"] = bmm_gflops(members, torch.bfloat16)
+        rates["bf16"] = bmm_gflops(trainer.agent.members, torch.bfloat16)
     non_update = seconds - timers.seconds["update"]
     return {
         "frames_per_s": window_frames / seconds,
@@ -158,16 +163,19 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--envs", nargs="+", default=["nav", "panda"])
-    parser.add_argument("--members", type=int, nargs="+", default=[10, 1])
+    parser.add_argument("--members", type=int, nargs="+", default=[10, 1], help="BCF's ensemble sizes")
+    parser.add_argument("--algos", nargs="+", default=["bcf"], help="algorithms of bcf_trl.algorithms (trainable ones)")
     parser.add_argument("--set", nargs="*", default=[], help="extra config overrides, e.g. optim.precision=bf16")
     args = parser.parse_args()
     torch.set_num_threads(1)
     result: dict = {"frames": args.frames, "warmup_frames": args.warmup, "overrides": args.set}
     for env in args.envs:
-        for members in args.members:
-            run = measure(env, members, args.frames, args.warmup, args.set)
-            result[f"{env}_m{members}_frames_per_s"] = run["frames_per_s"]
-            result[f"{env}_m{members}"] = run
+        for algo in args.algos:
+            for members in args.members if algo == "bcf" else [None]:
+                run = measure(env, members, args.frames, args.warmup, args.set, algo)
+                name = f"{env}_m{members}" if algo == "bcf" else f"{env}_{algo}"
+                result[f"{name}_frames_per_s"] = run["frames_per_s"]
+                result[name] = run
     print(json.dumps(result))
 
 

@@ -1,5 +1,6 @@
-# Bayesian Controller Fusion on top of ensemble SAC (DESIGN §2). Every
-# hyper-parameter of the method lives here; override any of them from the
+# Bayesian Controller Fusion on top of ensemble SAC (DESIGN §2), and the
+# baselines of algo/ (algo=sac|residual|kl|corerl|mcf|ibrl). Every shared
+# hyper-parameter lives here, each algorithm's own in algo/<name>.yaml; override any of them from the
 # command line, e.g. `python recipes/bcf_sac.py env=panda members=5 sigma_d=0.8`.
 defaults:
   - env: nav
@@ -16,7 +17,7 @@ progress: true             # tqdm bar
 plot: true                 # deployment figures of the final evaluation in the run folder
 
 # --- BCF (DESIGN §2)
-members: 10                # M, ensemble size
+members: ${algo.members}   # M, ensemble size (algo/bcf.yaml: 10; the single-agent baselines: 1)
 sigma_d: ${prior.sigma_d}  # std floor of the control prior (action units), scalar or one per action
 sigma_model: ${prior.sigma_model}  # sensor-noise std of the Monte-Carlo prior (sensor units)
 mc_samples: 32             # N, Monte-Carlo samples of the prior
@@ -44,6 +45,7 @@ optim:
                            # critics' extrapolation, disagree, and never take over (docs/RESULTS.md, "Making BCF learn")
   n_steps: 10              # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
   warmup_frames: 1000      # frames collected before the first update
+  random_frames: ${algo.random_frames}  # frames of uniform random actions first (sac: 1000, the others: 0)
   loss_function: l2
   precision: fp32          # bf16: the networks' matrix products in bfloat16 during updates (fp32 master
                            # weights, losses and targets); needs AMX-BF16 / AVX512-BF16, else fp32 with a warning
@@ -63,7 +65,7 @@ eval:
   every_frames: 3000
   episodes: 10             # one batched world per episode
   seed: 12345              # the same evaluation episodes at every evaluation and for every mode
-  modes: [policy, bcf, prior]
+  modes: ${algo.eval_modes}  # bcf: [policy, bcf, prior]; the baselines: [policy, prior]
   critic_diagnostics: true # log Q against Monte-Carlo returns on the evaluation episodes (bcf_trl.diagnostics)
 
 checkpoint_every: 3000     # frames; also written at exit and on SIGINT / SIGTERM

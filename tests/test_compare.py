@@ -1,0 +1,57 @@
+"""recipes/compare.py on a tiny budget: 2 algorithms x 2 seeds x 1000 frames -> the figure and the table."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from test_baselines import FAST
+from test_recipes import REPO, last_json
+
+COMPARE = REPO / "recipes" / "compare.py"
+
+
+def test_compare_writes_the_learning_curves_and_the_summary_table(tmp_path):
+    overrides = [o for o in FAST if not o.startswith("eval.every_frames")] + ["eval.every_frames=500", "plot=false"]
+    command = [sys.executable, str(COMPARE), "--env", "nav", "--algos", "bcf", "sac", "--seeds", "0", "1", "--frames", "1000", "--out", str(tmp_path), "--", *overrides]
+    proc = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = {row["algo"]: row for row in last_json(proc.stdout)}
+    assert set(rows) == {"bcf", "sac", "prior"}
+    png = tmp_path / "compare_nav.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (tmp_path / "compare_nav.md").read_text()
+    assert table.startswith("| algo |") and all(f"| {name} |" in table for name in rows)
+
+    for algo, mode in (("bcf", "bcf"), ("sac", "policy")):
+        folders = [tmp_path / algo / f"seed{seed}" for seed in (0, 1)]
+        finals = [json.loads((f / "eval.json").read_text())["modes"][mode] for f in folders]
+        success = np.array([s["success_rate"] for s in finals])
+        assert rows[algo]["mode"] == mode and rows[algo]["seeds"] == 2 and rows[algo]["frames"] == 1000
+        assert np.isclose(rows[algo]["success_mean"], success.mean()) and np.isclose(rows[algo]["success_std"], success.std())
+        assert np.isclose(rows[algo]["spl_mean"], np.mean([s["spl"] for s in finals]))
+        prior = np.mean([json.loads((f / "eval.json").read_text())["modes"]["prior"]["success_rate"] for f in folders])
+        assert np.isclose(rows[algo]["success_gain_over_prior"], success.mean() - prior)
+        # Collisions during training: the sum of the logged counts, averaged over seeds.
+        collisions = []
+        for folder in folders:
+            with (folder / "metrics.csv").open() as f:
+                collisions.append(sum(float(r["train/collisions"]) for r in csv.DictReader(f) if r.get("train/collisions")))
+        assert np.isclose(rows[algo]["training_failures_mean"], np.mean(collisions))
+        # Frames to the prior's level: the first evaluation where the seeds' mean success reaches it.
+        curves = []
+        for folder in folders:
+            with (folder / "metrics.csv").open() as f:
+                curves.append({float(r["frames"]): float(r[f"eval/{mode}/success_rate"]) for r in csv.DictReader(f) if r.get(f"eval/{mode}/success_rate")})
+        frames = sorted(set(curves[0]) & set(curves[1]))
+        assert frames == [500.0, 1000.0]
+        reached = [x for x in frames if np.mean([c[x] for c in curves]) >= rows["prior"]["success_mean"]]
+        assert rows[algo]["frames_to_prior_level"] == (int(reached[0]) if reached else None)
+
+    # Finished runs are not repeated: a second call only re-plots.
+    again = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert again.returncode == 0 and "bcf_sac.py" not in again.stdout
