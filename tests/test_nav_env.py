@@ -12,7 +12,7 @@ import yaml
 from torchrl.envs.utils import check_env_specs
 
 from bcf_trl.envs import make_env
-from bcf_trl.exceptions import ConfigError
+from bcf_trl.exceptions import ActionError, ConfigError
 
 
 def arena_file(tmp_path: Path, obstacles: list, start: list, goal: list, name: str = "test") -> str:
@@ -160,7 +160,7 @@ def test_goal_reward_and_observation_layout(tmp_path: Path) -> None:
     torch.testing.assert_close(obs[:, :15], bins)
     torch.testing.assert_close(obs[:, 15], distance / 10.0, atol=1e-5, rtol=0)
     torch.testing.assert_close(obs[:, 16], bearing / math.pi, atol=1e-5, rtol=0)
-    action = torch.tensor([[0.5, -0.25], [3.0, float("nan")]])
+    action = torch.tensor([[0.5, -0.25], [3.0, -0.0]])
     out = env.step(td.set("action", action))["next"]
     torch.testing.assert_close(out["observation"][:, 17:], torch.tensor([[0.5, -0.25], [1.0, 0.0]]))
     assert out["reward"].shape == (2, 1)
@@ -218,7 +218,7 @@ def test_prev_action_sensor_is_the_executed_action() -> None:
     env.set_seed(0)
     td = env.reset()
     assert torch.equal(td["sensors", "prev_action"], torch.zeros(2, 2))
-    action = torch.tensor([[0.3, -2.0], [float("nan"), 0.5]])
+    action = torch.tensor([[0.3, -2.0], [0.0, 0.5]])
     out = env.step(td.set("action", action))["next"]
     torch.testing.assert_close(out["sensors", "prev_action"], torch.tensor([[0.3, -1.0], [0.0, 0.5]]))
     torch.testing.assert_close(out["observation"][:, 17:], out["sensors", "prev_action"])
@@ -246,3 +246,17 @@ def test_env_randomness_ignores_the_global_generators() -> None:
     run()
     assert torch.equal(torch.get_rng_state(), torch_state)
     assert np.array_equal(np.random.get_state()[1], numpy_state)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_actions_are_refused_not_clipped(bad) -> None:
+    """NaN and +-inf are a bug upstream: the env raises, naming the world, and does not move."""
+    env = make_env("nav", batch_size=[2])
+    env.set_seed(0)
+    td = env.reset()
+    before = td["sensors", "goal_polar"].clone()
+    with pytest.raises(ActionError, match=r"action: non-finite command for nav world\(s\) \[1\]"):
+        env.step(td.set("action", torch.tensor([[0.5, 0.0], [0.2, bad]])))
+    # The refused step changed nothing: a finite step from the same state still works.
+    out = env.step(td.set("action", torch.zeros(2, 2)))["next"]
+    torch.testing.assert_close(out["sensors", "goal_polar"], before)

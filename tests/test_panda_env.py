@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from bcf_trl.envs import make_env
-from bcf_trl.exceptions import ConfigError
+from bcf_trl.exceptions import ActionError, ConfigError
 
 Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 QDOT_MAX = np.array([2.175] * 4 + [2.61] * 3)
@@ -159,9 +159,10 @@ def test_out_of_range_actions_are_clipped_and_nan_is_refused() -> None:
     td["action"] = torch.full((7,), 5.0)
     out = env.step(td)["next"]
     torch.testing.assert_close(out["sensors", "qvel"], torch.tensor(QDOT_MAX, dtype=torch.float32))
-    td["action"] = torch.full((7,), float("nan"))
-    with pytest.raises(ValueError, match="action"):
-        env.step(td)
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        td["action"] = torch.full((7,), 0.1).index_fill_(0, torch.tensor([3]), bad)
+        with pytest.raises(ActionError, match=r"action: non-finite command for panda world\(s\) \[0\]"):
+            env.step(td)
 
 
 def _synthetic_rollout() -> TensorDict:

@@ -25,6 +25,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from bcf_trl.envs.action_check import require_finite_action
 from bcf_trl.envs.navigation.arena import (
     SAMPLING_CLEARANCE,
     TRAINING_ARENAS,
@@ -324,10 +325,9 @@ class NavigationEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._prev_action  # the executed action becomes the next "previous action"
-        np.maximum(tensordict.get("action").detach().reshape(self._n, 2).cpu().numpy(), -1.0, out=action)
-        np.minimum(action, 1.0, out=action)
-        if np.isnan(action).any():  # +-inf were clipped to +-1; NaN commands nothing
-            action[np.isnan(action)] = 0.0
+        command = tensordict.get("action").detach().reshape(self._n, 2).cpu().numpy()
+        require_finite_action(command, "nav")
+        np.clip(command, -1.0, 1.0, out=action)
         vmax, wmax, dt = self.max_linear_velocity, self.max_angular_velocity, self.control_dt
         steps = self._steps  # in place: an nn.Module attribute assignment is slow
         steps += 1

@@ -18,6 +18,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from bcf_trl.envs.action_check import require_finite_action
 from bcf_trl.envs.panda import kinematics as kin
 from bcf_trl.envs.panda.config import goal_region_bounds, non_negative_float, positive_float, positive_int
 from bcf_trl.envs.panda.model import build_panda_model
@@ -234,8 +235,7 @@ class PandaReachEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().to("cpu", torch.float64).reshape(self.num_worlds, 7).numpy()
-        if not np.isfinite(action).all():
-            raise ValueError("action: non-finite joint-velocity command")
+        require_finite_action(action, "panda")
         self._qdot = np.clip(action, -1.0, 1.0) * self.velocity_scale
         q = self._q + self._qdot * self.control_dt
         joint_limit = np.any((q <= self.q_min) | (q >= self.q_max), axis=-1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -16,12 +17,51 @@ from bcf_trl.exceptions import CheckpointError
 ARCHITECTURE_FIELDS = ("members", "network", "env.name")
 
 
+TMP_SUFFIX = ".tmp"
+
+
+def _fsync_dir(folder: Path) -> None:
+    # The rename is durable only once the folder's entry is on disk (POSIX).
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # e.g. a platform without directory file descriptors
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> None:
-    """Writes ``state`` to ``path`` atomically (a kill mid-write leaves the old file intact)."""
+    """Writes ``state`` to ``path`` atomically: a kill at any moment leaves the previous file intact.
+
+    The bytes go to a fresh temporary file in the same folder (same filesystem,
+    so the rename is atomic), are flushed and fsync-ed, and only then does
+    ``os.replace`` swap it in; the folder is fsync-ed last. Temporary files a
+    killed writer left behind are removed by the next save.
+
+    Args:
+        path: the checkpoint file.
+        state: what to save (``torch.save``-able).
+    """
     path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(dict(state), tmp)
-    os.replace(tmp, path)
+    folder = path.parent
+    for stale in folder.glob(f".{path.name}.*{TMP_SUFFIX}"):
+        stale.unlink(missing_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=folder)
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(dict(state), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(folder)
 
 
 def _field(cfg: Mapping[str, Any], dotted: str) -> Any:
@@ -29,6 +69,40 @@ def _field(cfg: Mapping[str, Any], dotted: str) -> Any:
     for part in dotted.split("."):
         node = node.get(part) if isinstance(node, Mapping) else None
     return node
+
+
+def _looks_like_a_checkpoint(state: Any) -> bool:
+    if not isinstance(state, Mapping):
+        return False
+    config, agent = state.get("config"), state.get("agent")
+    return (
+        isinstance(config, Mapping)
+        and isinstance(config.get("env"), Mapping)
+        and isinstance(state.get("env_name"), str)
+        and isinstance(agent, Mapping)
+        and isinstance(agent.get("loss"), Mapping)
+    )
+
+
+def load_agent_weights(agent: Any, state: Mapping[str, Any], path: str | Path, optimiser: bool = True) -> None:
+    """Loads a checkpoint's weights into an agent; a mismatch is a one-line ``CheckpointError`` naming the file.
+
+    Args:
+        agent: a :class:`bcf_trl.agent.Agent`.
+        state: the checkpoint, from :func:`load_checkpoint`.
+        path: the checkpoint file (for the message).
+        optimiser: also restore the optimiser (training and resume); ``False`` loads the networks only.
+    """
+    try:
+        if optimiser:
+            agent.load_state_dict(state["agent"])
+        else:
+            agent.loss.load_state_dict(state["agent"]["loss"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(
+            f"checkpoint: the weights in {str(path)!r} do not fit its configuration ({type(err).__name__}: {first})"
+        ) from err
 
 
 def load_checkpoint(
@@ -53,13 +127,13 @@ def load_checkpoint(
         state = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means an unusable file
         raise CheckpointError(f"checkpoint: cannot read {str(path)!r} ({type(err).__name__})") from err
-    if not isinstance(state, Mapping) or "config" not in state or "agent" not in state:
-        raise CheckpointError(f"checkpoint: {str(path)!r} is not a bcf_trl checkpoint")
+    if not _looks_like_a_checkpoint(state):
+        raise CheckpointError(f"checkpoint: {str(path)!r} is not a bcf_trl checkpoint (no config, env_name and agent weights)")
     if expect_env is not None and state["env_name"] != expect_env:
-        raise CheckpointError(f"env.name: the checkpoint was trained on env={state['env_name']}, not env={expect_env}")
+        raise CheckpointError(f"env.name: the checkpoint {str(path)!r} was trained on env={state['env_name']}, not env={expect_env}")
     if expect_config is not None:
         for field in ARCHITECTURE_FIELDS:
             saved, wanted = _field(state["config"], field), _field(expect_config, field)
             if saved != wanted:
-                raise CheckpointError(f"{field}: the checkpoint has {saved!r}, the configuration asks for {wanted!r}")
+                raise CheckpointError(f"{field}: the checkpoint {str(path)!r} has {saved!r}, the configuration asks for {wanted!r}")
     return state

@@ -23,9 +23,21 @@ What ``act`` returns. ``tanh`` of the chosen pre-squash mean (no sampling):
 ensemble's moment-matched Gaussian, ``prior`` the controller's own action on
 the noiseless sensors. Whatever the mode, ``info`` carries every Gaussian for
 logging, so the cost of a call does not depend on the mode beyond one extra
-controller call in ``prior`` mode. A non-finite ensemble output falls back to
-the prior (``fallback`` is then True); a non-finite controller output becomes
-the zero command. The action is always finite and within [-1, 1].
+controller call in ``prior`` mode. The action is always finite and within [-1, 1].
+
+Bad sensors. A missing sensor, an unknown name, a wrong shape or a dtype that
+is not a real number (bool, complex, text, objects) raises ``ConfigError``
+naming the sensor. NaN or inf values are not an error (a real sensor drops
+out): the expert that reads them is not acted on, and ``info`` says why
+(``nonfinite_sensors`` lists the names, ``reason`` says what was done):
+
+- a non-finite ``observation`` breaks the policy: ``bcf`` and ``policy`` act
+  on the prior's Gaussian alone (``fallback`` True);
+- a non-finite sensor of the prior (or a controller that returns NaN / inf)
+  breaks the prior: ``bcf`` acts on the policy's Gaussian alone, ``prior``
+  mode stops (``prior_invalid`` True);
+- when neither is usable the action is the zero command, zero velocity in
+  both tasks (``safe_stop`` True).
 
 Gradients are never tracked: ``act`` runs under ``torch.inference_mode``.
 
@@ -46,11 +58,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from bcf_trl.agent import Agent, make_agent
-from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.checkpoint import load_agent_weights, load_checkpoint
 from bcf_trl.compiled import CompiledBCFStep
 from bcf_trl.config import validate_task
 from bcf_trl.envs import make_env
-from bcf_trl.exceptions import CheckpointError, ConfigError
+from bcf_trl.exceptions import ConfigError
 from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
 from bcf_trl.priors.base import ControlPrior
 
@@ -180,13 +192,20 @@ class DeployedBCF:
             raise ConfigError(f"sensors: missing {missing}; act() needs {self.required}")
         tensors = {}
         for name in self.required:
+            value = sensors[name]
+            if torch.is_tensor(value):
+                value = value.detach().cpu().numpy()
             try:
-                array = np.asarray(sensors[name], dtype=np.float32)
+                array = np.asarray(value)
             except (TypeError, ValueError) as err:
                 raise ConfigError(f"sensors[{name!r}]: not a numeric array ({err})") from err
+            # Integers are accepted (exact in float32 for sensor-sized values); bool,
+            # complex, text and objects are a wiring error, not a measurement.
+            if array.dtype.kind not in "fiu":
+                raise ConfigError(f"sensors[{name!r}]: expected real numbers (float or int), got dtype {array.dtype}")
             if array.shape != self._shapes[name]:
                 raise ConfigError(f"sensors[{name!r}]: expected shape {self._shapes[name]}, got {array.shape}")
-            tensors[name] = torch.from_numpy(array)
+            tensors[name] = torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
         return tensors
 
     def act(self, sensors: Mapping[str, Any], mode: str = "bcf") -> tuple[np.ndarray, dict[str, Any]]:
@@ -202,11 +221,15 @@ class DeployedBCF:
             pre-squash; NaN when its output is not finite), ``prior_loc``, ``prior_scale`` (the prior's action
             statistics), ``loc``, ``scale`` (the fused Gaussian, pre-squash),
             ``prior_share`` (the prior's share of the fused precision), each
-            float32 ``[act]``; ``fallback`` (bool) and ``prior_info`` (the
-            controller's diagnostics, e.g. an IK ``no_solution`` flag).
+            float32 ``[act]``; ``fallback``, ``prior_invalid``, ``safe_stop``
+            (bool each, see the module docstring), ``nonfinite_sensors``
+            (names), ``reason`` (None, or why an expert was dropped or the
+            robot stopped) and ``prior_info`` (the controller's diagnostics,
+            e.g. an IK ``no_solution`` flag).
 
         Raises:
-            ConfigError: an unknown mode, or a missing, unknown or misshapen sensor.
+            ConfigError: an unknown mode, or a missing, unknown, misshapen or
+                non-numeric sensor.
         """
         if mode not in DEPLOY_MODES:
             raise ConfigError(f"mode: expected one of {DEPLOY_MODES}, got {mode!r}")
@@ -238,19 +261,22 @@ class DeployedBCF:
             noise = self._prior.sample_noise(td, self._generator)
             out = self._step(tensors[OBSERVATION], sensors, noise)
         ensemble, prior = out.ensemble, out.prior
-        policy_broken = not ensemble.all_finite
-        fallback = policy_broken
+        policy_broken = not bool(ensemble.finite.all())
+        prior_broken = bool(out.prior_invalid.all())
         if mode == "bcf":
-            action = torch.tanh(out.loc)
+            action = torch.tanh(out.loc)  # the policy's or the prior's alone, or 0, where one broke
+            stop = policy_broken and prior_broken
         elif mode == "policy":
             # The policy's own mean, or the prior's where the ensemble broke (as BCFPolicy does).
             action = torch.tanh(out.loc if policy_broken else ensemble.policy_loc)
+            stop = policy_broken and prior_broken
         else:
-            action = self._prior.deterministic_action(td)
+            action, invalid = self._prior.checked_action(td)
+            prior_broken = stop = bool(invalid.all())
         if not bool(torch.isfinite(action).all()):
-            # Only a broken controller gets here; the zero command is the safe stop.
-            action = torch.zeros_like(action)
-            fallback = True
+            # Last line of defence; the zero command is the safe stop.
+            action, stop = torch.zeros_like(action), True
+        nonfinite = [name for name, value in tensors.items() if not bool(torch.isfinite(value).all())]
         if policy_broken:
             nan = torch.full_like(prior.loc, float("nan"))
             policy_loc, policy_scale = nan, nan
@@ -264,10 +290,36 @@ class DeployedBCF:
             "loc": out.loc.numpy(),
             "scale": out.scale.numpy(),
             "prior_share": out.prior_share.numpy(),
-            "fallback": fallback,
+            "fallback": policy_broken and mode != "prior",
+            "prior_invalid": prior_broken,
+            "safe_stop": stop,
+            "nonfinite_sensors": nonfinite,
+            "reason": _reason(mode, policy_broken, prior_broken, stop, nonfinite),
             "prior_info": {name: value.numpy() for name, value in prior.info.items()},
         }
         return action.numpy(), info
+
+
+def _reason(mode: str, policy_broken: bool, prior_broken: bool, stop: bool, nonfinite: list[str]) -> str | None:
+    """One sentence for ``info["reason"]``: which expert was dropped and why (None when all was well)."""
+    if not (policy_broken or prior_broken or stop):
+        return None
+    parts = []
+    if nonfinite:
+        parts.append(f"non-finite sensors {nonfinite}")
+    if policy_broken and mode != "prior":
+        parts.append("the policy's output is not finite")
+    if prior_broken:
+        parts.append("the prior is invalid (NaN/inf controller output or sensors)")
+    if stop:
+        action = "zero command (safe stop)"
+    elif policy_broken and mode != "prior":
+        action = "acted on the prior alone"
+    elif mode == "bcf":
+        action = "acted on the policy alone"
+    else:
+        action = f"mode {mode!r} does not use the prior"
+    return "; ".join(parts) + f": {action}"
 
 
 def load(
@@ -306,10 +358,7 @@ def load(
     # One world, never stepped: only its specs and constants are used.
     env = make_env(env_cfg["name"], **{**{k: v for k, v in env_cfg.items() if k != "name"}, "batch_size": [1]})
     agent = make_agent(cfg, env)
-    try:
-        agent.loss.load_state_dict(state["agent"]["loss"])
-    except (KeyError, RuntimeError) as err:
-        raise CheckpointError(f"agent: the checkpoint's weights do not fit its configuration ({err})") from err
+    load_agent_weights(agent, state, checkpoint, optimiser=False)
     return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread, compiled=compiled)
 
 

@@ -10,7 +10,7 @@ from typing import Any
 import torch
 
 from bcf_trl.agent import make_agent
-from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.checkpoint import load_agent_weights, load_checkpoint
 from bcf_trl.config import validate_evaluation, validate_task
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.exceptions import ConfigError
@@ -43,7 +43,7 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
     env = make_task_env(agent_cfg, episodes)
     agent = make_agent(agent_cfg, env)
     if state is not None:
-        agent.load_state_dict(state["agent"])
+        load_agent_weights(agent, state, cfg["checkpoint"], optimiser=False)
     summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=bool(cfg.get("plot")))
     result = {
         "env": agent_cfg["env"]["name"],

@@ -56,7 +56,10 @@ def evaluate_modes(
     Returns:
         ``({mode: summary}, {mode: rollout})``; the summaries have the task's
         DESIGN §4 keys plus ``fallback_rate`` (share of steps that fell back
-        to the prior) and ``prior_share_mean``.
+        to the prior), ``prior_invalid_rate`` (share of steps whose prior was
+        NaN / inf, acted on the policy alone), ``safe_stop_rate`` (share of
+        steps that executed the zero command because neither was usable) and
+        ``prior_share_mean``.
     """
     summaries: dict[str, dict[str, Any]] = {}
     rollouts: dict[str, TensorDictBase] = {}
@@ -64,6 +67,8 @@ def evaluate_modes(
         rollout = rollout_mode(env, policy, mode, seed)
         summary = dict(env.summarize(env.episode_metrics(rollout)))
         summary["fallback_rate"] = float(rollout.get("fallback").float().mean())
+        for flag in ("prior_invalid", "safe_stop"):
+            summary[f"{flag}_rate"] = float(rollout.get(flag).float().mean()) if flag in rollout.keys() else 0.0
         summary["prior_share_mean"] = float(rollout.get("prior_share").float().mean())
         summaries[mode] = summary
         if keep_rollouts:

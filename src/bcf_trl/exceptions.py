@@ -15,3 +15,7 @@ class ArenaError(ConfigError):
 
 class CheckpointError(BCFError):
     """A checkpoint is missing or does not match the requested configuration."""
+
+
+class ActionError(BCFError, ValueError):
+    """An environment was given a non-finite action (a policy or controller bug upstream)."""

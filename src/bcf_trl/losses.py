@@ -35,7 +35,8 @@ class EnsembleSACLoss(SACLoss):
         members: ``M``.
         **kwargs: forwarded to ``SACLoss`` (``loss_function``, ``alpha_init``,
             ``action_spec``, ``target_entropy``...). ``reduction`` is fixed:
-            mean over each member's batch, sum over members.
+            mean over each member's batch, sum over members;
+            ``skip_done_states=True`` is refused (``ConfigError``).
 
     The input tensordict has batch shape ``[M, B]``. The output holds the
     summed ``loss_actor``, ``loss_qvalue``, ``loss_alpha`` (scalars to
@@ -53,6 +54,10 @@ class EnsembleSACLoss(SACLoss):
             raise ConfigError(f"members: must be >= 1, got {members}")
         if "reduction" in kwargs:
             raise ConfigError("reduction: fixed by EnsembleSACLoss (mean over B, sum over members)")
+        if kwargs.get("skip_done_states"):
+            # The member-wise target (_compute_target_v2) evaluates every next state; accepting
+            # the flag would silently ignore it.
+            raise ConfigError("skip_done_states: not supported by EnsembleSACLoss (its TD target evaluates every next state)")
         kwargs.setdefault("loss_function", "l2")
         super().__init__(
             actor_network,

@@ -9,8 +9,18 @@ deploy mode selects which Gaussian ``(loc, scale)`` is:
 - ``policy``: the ensemble's moment-matched Gaussian alone;
 - ``prior``: none; the controller's own action on the noiseless sensors.
 
-A sample whose ensemble output is not finite falls back to the prior's
-Gaussian; ``fallback`` marks it so that training and deployment can count it.
+Faults stay visible and never reach the env:
+
+- ``fallback``: the ensemble's output was not finite; the step acts on the
+  prior's Gaussian alone.
+- ``prior_invalid``: the controller returned NaN / inf or read a NaN / inf
+  sensor (``("prior_info", "invalid")``); the step acts on the policy's
+  Gaussian alone.
+- ``safe_stop``: neither Gaussian is usable (or, as a last line of defence,
+  the action came out non-finite); the action is the zero command, which is
+  zero velocity in both tasks.
+
+Training and evaluation count each kind.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import FusionModule, prior_to_presquash
 from bcf_trl.priors.base import ControlPrior, PriorGaussian
+from bcf_trl.priors.validity import INVALID
 
 DEPLOY_MODES = ("bcf", "policy", "prior")
 
@@ -42,6 +53,10 @@ class BCFGaussians(NamedTuple):
         prior_share: the prior's fraction of the fused precision (0 in ``policy`` mode).
         fallback: ``[*batch, 1]`` bool, True where the ensemble was not finite
             and the prior's Gaussian was used instead.
+
+    Where the prior is invalid too (:attr:`safe_stop`), ``loc`` is 0: the
+    deterministic action is the zero command, and :meth:`BCFPolicy.forward`
+    emits it under exploration as well.
     """
 
     ensemble: EnsembleGaussians
@@ -50,6 +65,24 @@ class BCFGaussians(NamedTuple):
     scale: torch.Tensor
     prior_share: torch.Tensor
     fallback: torch.Tensor
+
+    @property
+    def prior_invalid(self) -> torch.Tensor:
+        """``[*batch, 1]`` bool: the prior's Gaussian was not usable (see ``ControlPrior``)."""
+        return prior_invalid(self.prior)
+
+    @property
+    def safe_stop(self) -> torch.Tensor:
+        """``[*batch, 1]`` bool: neither Gaussian was usable; the action is the zero command."""
+        return self.fallback & self.prior_invalid
+
+
+def prior_invalid(prior: PriorGaussian) -> torch.Tensor:
+    """``[*batch, 1]`` bool from the prior's ``invalid`` diagnostic (False if it has none)."""
+    flag = prior.info.get(INVALID)
+    if flag is None:
+        return torch.zeros(prior.loc.shape[:-1] + (1,), dtype=torch.bool, device=prior.loc.device)
+    return flag.unsqueeze(-1)
 
 
 def squash_sample(loc: torch.Tensor, scale: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -72,7 +105,8 @@ class BCFPolicy(TensorDictModuleBase):
     Writes ``action`` (always finite, in [-1, 1]), ``loc``/``scale`` (the
     pre-squash Gaussian acted on), ``prior_share`` (the prior's fraction of
     the fused precision; 1 in ``prior`` mode, 0 in ``policy`` mode) and
-    ``fallback`` (``[*batch, 1]`` bool).
+    ``fallback``, ``prior_invalid`` and ``safe_stop`` (``[*batch, 1]`` bool each,
+    see the module docstring).
     """
 
     def __init__(
@@ -96,6 +130,8 @@ class BCFPolicy(TensorDictModuleBase):
             "scale",
             "prior_share",
             "fallback",
+            "prior_invalid",
+            "safe_stop",
             "action",
         ]
 
@@ -132,7 +168,9 @@ class BCFPolicy(TensorDictModuleBase):
         Returns:
             The ensemble's and the prior's Gaussians, and ``loc``/``scale``/
             ``prior_share``/``fallback`` of the mode, with the prior's
-            Gaussian in place of the policy's where the ensemble is not finite.
+            Gaussian in place of the policy's where the ensemble is not finite,
+            the policy's in place of the fused one where the prior is invalid,
+            and ``loc`` 0 (the zero command) where both are.
         """
         mode = self._mode if mode is None else mode
         if mode not in ("bcf", "policy"):
@@ -150,6 +188,14 @@ class BCFPolicy(TensorDictModuleBase):
             loc = torch.where(finite, loc, prior_to_presquash(prior.loc, self.prior_space))
             scale = torch.where(finite, scale, prior.scale)
             share = torch.where(finite, share, torch.ones_like(share))
+        invalid = prior_invalid(prior)
+        if not sync or bool(invalid.any()):
+            # The policy alone where the prior broke; the zero command where both did.
+            policy_ok = ensemble.finite & invalid
+            loc = torch.where(policy_ok, ensemble.policy_loc, loc)
+            scale = torch.where(policy_ok, ensemble.policy_scale, scale)
+            share = torch.where(invalid, torch.zeros_like(share), share)
+            loc = torch.where(fallback & invalid, torch.zeros_like(loc), loc)
         return BCFGaussians(ensemble, prior, loc, scale, share, fallback)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -157,26 +203,26 @@ class BCFPolicy(TensorDictModuleBase):
             return self._prior_action(tensordict)
         out = self.gaussians(tensordict)
         action = squash_sample(out.loc, out.scale)
-        fallback = out.fallback
-        # Last line of defence: a non-finite value here can only come from the
-        # controller itself; a zero command is the safe stop.
-        action_ok = torch.isfinite(action).all(-1, keepdim=True)
-        if not bool(action_ok.all()):
-            action = torch.where(action_ok, action, torch.zeros_like(action))
-            fallback = fallback | ~action_ok
+        # Neither expert usable, or (last line of defence) a non-finite action.
+        stop = out.safe_stop | ~torch.isfinite(action).all(-1, keepdim=True)
+        if bool(stop.any()):
+            action = torch.where(stop, torch.zeros_like(action), action)
         out.ensemble.write(tensordict)
         out.prior.write(tensordict)
         tensordict.set("loc", out.loc)
         tensordict.set("scale", out.scale)
         tensordict.set("prior_share", out.prior_share)
-        tensordict.set("fallback", fallback)
+        tensordict.set("fallback", out.fallback)
+        tensordict.set("prior_invalid", out.prior_invalid)
+        tensordict.set("safe_stop", stop)
         tensordict.set("action", action)
         return tensordict
 
     def _prior_action(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self.prior.deterministic_action(tensordict)
-        action_ok = torch.isfinite(action).all(-1, keepdim=True)
-        tensordict.set("action", torch.where(action_ok, action, torch.zeros_like(action)))
+        action, invalid = self.prior.checked_action(tensordict)
+        tensordict.set("action", action)
         tensordict.set("prior_share", torch.ones_like(action))
-        tensordict.set("fallback", ~action_ok)
+        tensordict.set("fallback", torch.zeros_like(invalid))
+        tensordict.set("prior_invalid", invalid)
+        tensordict.set("safe_stop", invalid)
         return tensordict

@@ -33,7 +33,8 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from bcf_trl.agent import Agent, make_agent
-from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
+from bcf_trl.checkpoint import load_agent_weights, load_checkpoint, save_checkpoint
+from bcf_trl.exceptions import CheckpointError
 from bcf_trl.config import validate_training
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
@@ -192,10 +193,16 @@ class Trainer:
 
     def _restore(self) -> None:
         state = load_checkpoint(self.checkpoint_path, expect_env=self.cfg["env"]["name"], expect_config=self.cfg)
-        self.agent.load_state_dict(state["agent"])
-        restore_buffer(self.buffer, state["buffer"])
-        self.frames = int(state["frames"])
-        self.updates = int(state["updates"])
+        load_agent_weights(self.agent, state, self.checkpoint_path)
+        try:
+            restore_buffer(self.buffer, state["buffer"])
+            self.frames = int(state["frames"])
+            self.updates = int(state["updates"])
+            state["rng"]["torch"], state["rng"]["numpy"], state["rng"]["python"]  # noqa: B018 - present, or not resumable
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise CheckpointError(
+                f"checkpoint: {str(self.checkpoint_path)!r} cannot be resumed ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
+            ) from err
         self.last_checkpoint_frames = self.frames
         # Applied when training starts: building the collector draws random numbers.
         self._resume_rng = state["rng"]
@@ -226,6 +233,9 @@ class Trainer:
         d["policy_scale"] = d.get("policy_scale", 0.0) + float(data["policy_scale"].mean(-1).sum())
         d["prior_share"] = d.get("prior_share", 0.0) + float(data["prior_share"].mean(-1).sum())
         d["fallbacks"] = d.get("fallbacks", 0) + int(data["fallback"].sum())
+        for flag in ("prior_invalid", "safe_stop"):  # faults the policy survived, counted not hidden
+            if flag in data.keys():
+                d[flag] = d.get(flag, 0) + int(data[flag].sum())
         d["reward"] = d.get("reward", 0.0) + float(data["next", "reward"].sum())
         d["episodes"] = d.get("episodes", 0) + int(data["next", "done"].sum())
         for flag in ("collision", "joint_limit"):
@@ -239,6 +249,8 @@ class Trainer:
             "train/policy_scale": d.get("policy_scale", 0.0) / frames,
             "train/prior_share": d.get("prior_share", 0.0) / frames,
             "train/fallbacks": d.get("fallbacks", 0),
+            "train/prior_invalid": d.get("prior_invalid", 0),
+            "train/safe_stops": d.get("safe_stop", 0),
             "train/reward_per_step": d.get("reward", 0.0) / frames,
             "train/episodes": d.get("episodes", 0),
         }

@@ -19,6 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from bcf_trl.exceptions import ConfigError
+from bcf_trl.priors.validity import flag_invalid_samples, nonfinite_sensors
 
 ControllerOutput = Union[torch.Tensor, tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
 ScaleLike = Union[float, Sequence[float], torch.Tensor]
@@ -102,9 +103,11 @@ class ControlPrior(TensorDictModuleBase):
         num_samples: N, the number of Monte-Carlo samples (>= 1).
         generator: optional torch generator for the sensor noise.
 
-    Reads ``controller.in_keys``; writes ``prior_loc`` and ``prior_scale`` and,
-    when the controller reports diagnostics, ``("prior_info", name)`` (boolean
-    flags are OR-ed over the samples, numbers averaged).
+    Reads ``controller.in_keys``; writes ``prior_loc`` and ``prior_scale`` and
+    ``("prior_info", name)`` for the controller's diagnostics (boolean flags are
+    OR-ed over the samples, numbers averaged) and for ``invalid``: True where a
+    sample's action or the sensors it read were NaN or inf; the Gaussian there
+    is a finite placeholder (mean 0, std sigma_d) that must not be acted on.
     """
 
     def __init__(
@@ -199,6 +202,8 @@ class ControlPrior(TensorDictModuleBase):
             noise = self.sample_noise(tensordict, self.generator if generator is None else generator)
         tiled = self._tiled_noisy_sensors(tensordict, noise)
         actions, info = split_controller_output(self.controller(tiled))
+        # NaN / inf never reach the moments; info["invalid"] says where they were.
+        actions, info = flag_invalid_samples(tensordict, self.in_keys, actions, info)
         # Mean as first sample plus the mean deviation from it: exact when all
         # samples agree (sigma_model = 0) and better conditioned in float32.
         anchor = actions[0]
@@ -218,3 +223,17 @@ class ControlPrior(TensorDictModuleBase):
         """The controller's own action on the noiseless sensors (deploy mode ``prior``)."""
         action, _ = split_controller_output(self.controller(tensordict.select(*self.in_keys)))
         return action
+
+    @torch.no_grad()
+    def checked_action(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`deterministic_action` with its faults made visible.
+
+        Returns:
+            ``(action, invalid)``: ``invalid`` ``[*batch, 1]`` is True where the
+            action or the sensors it read were NaN or inf; the action is the
+            zero command there (the safe stop).
+        """
+        action = self.deterministic_action(tensordict)
+        invalid = ~torch.isfinite(action).all(-1, keepdim=True)
+        invalid |= nonfinite_sensors(tensordict, self.in_keys).unsqueeze(-1)
+        return torch.where(invalid, torch.zeros_like(action), action), invalid

@@ -171,8 +171,7 @@ class _ReachController:
 
     def _to_action(self, qdot: np.ndarray, batch: torch.Size, like: torch.Tensor) -> torch.Tensor:
         action = qdot / self.velocity_scale
-        action = np.where(np.isfinite(action), action, 0.0)
-        action = np.clip(action, -1.0, 1.0)
+        action = np.clip(action, -1.0, 1.0)  # NaN stays NaN: ControlPrior flags it, never a silent 0
         return torch.as_tensor(action, dtype=torch.float32, device=like.device).reshape(*batch, kin.NUM_JOINTS)
 
 

@@ -230,7 +230,7 @@ class APFController:
         linear = torch.cos(heading).clamp_min_(0.0).mul_(k.linear_gain)
         linear.mul_(free.sub_(k.stop).mul_(k.inv_slow).clamp_(0.0, 1.0))
         linear.mul_((goal[..., :1] * k.inv_goal_slow).clamp_(0.25, 1.0)).clamp_max_(1.0)
-        return torch.cat([linear, angular], dim=-1).nan_to_num_(nan=0.0)
+        return torch.cat([linear, angular], dim=-1)  # NaN from NaN sensors stays visible (ControlPrior flags it)
 
 
 class PController:
@@ -265,7 +265,7 @@ class PController:
         # Drive forward only while roughly facing the goal.
         linear = (self.linear_gain * distance).clamp(0.0, 1.0) * torch.cos(bearing).clamp_min(0.0)
         angular = (self.angular_gain * bearing).clamp(-1.0, 1.0)
-        return torch.nan_to_num(torch.stack([linear, angular], dim=-1), nan=0.0)
+        return torch.stack([linear, angular], dim=-1)  # NaN stays visible (ControlPrior flags it)
 
 
 class RandomController:
