@@ -19,7 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from cli import check_group_choices, one_line_errors
+from cli import check_known_keys, check_overrides, one_line_errors
 
 
 @hydra.main(config_path="config", config_name="config", version_base="1.3")
@@ -30,7 +30,9 @@ def main(cfg: DictConfig) -> None:
         run_dir = Path(HydraConfig.get().runtime.output_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        trainer = Trainer(OmegaConf.to_container(cfg, resolve=True), run_dir)
+        config = OmegaConf.to_container(cfg, resolve=True)
+        check_known_keys(config, "config")
+        trainer = Trainer(config, run_dir)
         result = trainer.train()
         print(f"\nBCF on {result['env']} after {result['frames']} frames ({result['episodes']} evaluation episodes, run folder {run_dir}):")
         print(trainer.table)
@@ -38,5 +40,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    check_group_choices(sys.argv[1:])
+    check_overrides(sys.argv[1:], "config")
     main()

@@ -4,28 +4,16 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
-GROUPS = ("env", "algo", "prior")
 
 
 def fail(message: str) -> None:
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
-
-
-def check_group_choices(argv: Sequence[str]) -> None:
-    """Rejects an unknown ``env=`` / ``algo=`` / ``prior=`` before hydra composes (its message spans lines)."""
-    for arg in argv:
-        key, sep, value = arg.lstrip("+~").partition("=")
-        if sep and key in GROUPS:
-            choices = sorted(p.stem for p in (CONFIG_DIR / key).glob("*.yaml"))
-            if key == "prior":
-                choices = [c for c in choices if c not in ("nav", "panda")] + ["nav", "panda"]
-            if value not in choices:
-                fail(f"{key}: unknown value {value!r}; choose one of {choices}")
 
 
 @contextlib.contextmanager
@@ -37,3 +25,31 @@ def one_line_errors() -> Iterator[None]:
         yield
     except BCFError as err:
         fail(str(err))
+
+
+def check_overrides(argv: Sequence[str], config_name: str) -> None:
+    """Composes the configuration before hydra does, so that a bad override is one line and exit status 2.
+
+    hydra's own messages for an unknown group choice, a misspelled key or an
+    override it cannot apply span several lines; with hydra flags
+    (``--multirun``, ``--cfg``...) only the group choices are checked here and
+    :func:`check_known_keys` runs inside ``main``.
+    """
+    from bcf_trl.config_compose import check_group_choices, compose_config
+
+    with one_line_errors():
+        if any(arg.startswith("-") for arg in argv):
+            check_group_choices(CONFIG_DIR, argv)
+        else:
+            compose_config(CONFIG_DIR, config_name, argv)
+
+
+def check_known_keys(cfg: Mapping[str, Any], config_name: str) -> None:
+    """Inside ``main``: no key of ``cfg`` is missing from the shipped configuration of the same group choices."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from bcf_trl import config_compose
+
+    choices = HydraConfig.get().runtime.choices
+    groups = [f"{group}={choices[group]}" for group in config_compose.GROUPS if choices.get(group)]
+    config_compose.check_known_keys(cfg, config_compose.reference_config(CONFIG_DIR, config_name, groups))

@@ -19,7 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from cli import check_group_choices, one_line_errors
+from cli import check_known_keys, check_overrides, one_line_errors
 
 
 @hydra.main(config_path="config", config_name="evaluate", version_base="1.3")
@@ -28,10 +28,12 @@ def main(cfg: DictConfig) -> None:
         from bcf_trl.evaluate_cli import run_evaluation
 
         run_dir = Path(HydraConfig.get().runtime.output_dir)
-        result = run_evaluation(OmegaConf.to_container(cfg, resolve=True), run_dir)
+        config = OmegaConf.to_container(cfg, resolve=True)
+        check_known_keys(config, "evaluate")
+        result = run_evaluation(config, run_dir)
         print(json.dumps(result))
 
 
 if __name__ == "__main__":
-    check_group_choices(sys.argv[1:])
+    check_overrides(sys.argv[1:], "evaluate")
     main()
