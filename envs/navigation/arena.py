@@ -205,7 +205,11 @@ def load_arena(name_or_path: str | Path, robot_radius: float = 0.3) -> Arena:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise ArenaError(f"arena_file: {str(path)!r} is not valid YAML: {err}") from err
+        # PyYAML's message spans lines; its problem and position fit in one.
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or str(err).strip().splitlines()[0]
+        raise ArenaError(f"arena_file: {str(path)!r} is not valid YAML{where}: {problem}") from err
     return parse_arena(data, source=str(path), robot_radius=robot_radius)
 
 

@@ -16,6 +16,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from bcf_trl.ensemble import EnsembleActor, make_actor_network, make_ensemble_actor, make_ensemble_critic
+from bcf_trl.exceptions import ConfigError, with_field_prefix
 from bcf_trl.losses import EnsembleSACLoss
 from bcf_trl.policies import BCFPolicy
 from bcf_trl.priors import ControlPrior, make_controller
@@ -49,7 +50,10 @@ def sensor_noise(cfg: Mapping[str, Any]) -> float | dict:
 
 def make_prior(cfg: Mapping[str, Any], env: EnvBase) -> ControlPrior:
     """The Monte-Carlo control prior of ``cfg.prior`` for ``env``."""
-    controller = make_controller(cfg["prior"]["name"], env, **dict(cfg["prior"].get("options") or {}))
+    try:
+        controller = make_controller(cfg["prior"]["name"], env, **dict(cfg["prior"].get("options") or {}))
+    except ConfigError as err:  # the controller names its option; the run knows it as prior.options.<name>
+        raise with_field_prefix(err, "prior" if str(err).startswith("prior") else "prior.options.") from err
     return ControlPrior(controller, sigma_d=cfg["sigma_d"], sigma_model=sensor_noise(cfg), num_samples=cfg["mc_samples"])
 
 

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from bcf_trl.agent import Agent, make_agent
 from bcf_trl.checkpoint import load_agent_weights, load_checkpoint, save_checkpoint
-from bcf_trl.exceptions import CheckpointError
+from bcf_trl.exceptions import CheckpointError, ConfigError, with_field_prefix
 from bcf_trl.config import validate_training
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
@@ -73,7 +73,10 @@ def make_task_env(cfg: Mapping[str, Any], batch: int) -> EnvBase:
     """The task of ``cfg.env`` with ``batch`` worlds."""
     options = {k: v for k, v in cfg["env"].items() if k != "name"}
     options["batch_size"] = [batch]
-    return make_env(cfg["env"]["name"], **options)
+    try:
+        return make_env(cfg["env"]["name"], **options)
+    except ConfigError as err:
+        raise with_field_prefix(err, "env.") from err
 
 
 def make_replay_buffer(cfg: Mapping[str, Any], run_dir: Path) -> ReplayBuffer:
