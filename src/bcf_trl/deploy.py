@@ -302,24 +302,23 @@ class DeployedBCF:
 
 def _reason(mode: str, policy_broken: bool, prior_broken: bool, stop: bool, nonfinite: list[str]) -> str | None:
     """One sentence for ``info["reason"]``: which expert was dropped and why (None when all was well)."""
-    if not (policy_broken or prior_broken or stop):
+    policy_down = policy_broken and mode != "prior"  # prior mode never reads the policy
+    if not (policy_down or prior_broken or stop):
         return None
-    parts = []
-    if nonfinite:
-        parts.append(f"non-finite sensors {nonfinite}")
-    if policy_broken and mode != "prior":
+    parts = [f"non-finite sensors {nonfinite}"] if nonfinite else []
+    if policy_down:
         parts.append("the policy's output is not finite")
     if prior_broken:
         parts.append("the prior is invalid (NaN/inf controller output or sensors)")
     if stop:
-        action = "zero command (safe stop)"
-    elif policy_broken and mode != "prior":
-        action = "acted on the prior alone"
+        outcome = "zero command (safe stop)"
+    elif policy_down:
+        outcome = "acted on the prior alone"
     elif mode == "bcf":
-        action = "acted on the policy alone"
+        outcome = "acted on the policy alone"
     else:
-        action = f"mode {mode!r} does not use the prior"
-    return "; ".join(parts) + f": {action}"
+        outcome = "mode 'policy' does not need the prior"
+    return "; ".join(parts) + f": {outcome}"
 
 
 def load(

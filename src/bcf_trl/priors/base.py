@@ -231,9 +231,11 @@ class ControlPrior(TensorDictModuleBase):
         Returns:
             ``(action, invalid)``: ``invalid`` ``[*batch, 1]`` is True where the
             action or the sensors it read were NaN or inf; the action is the
-            zero command there (the safe stop).
+            zero command there (the safe stop), and elsewhere the controller's
+            action within the action box [-1, 1] (a controller that overshoots
+            saturates, as its actuator would; the fused modes bound the action by tanh).
         """
         action = self.deterministic_action(tensordict)
         invalid = ~torch.isfinite(action).all(-1, keepdim=True)
         invalid |= nonfinite_sensors(tensordict, self.in_keys).unsqueeze(-1)
-        return torch.where(invalid, torch.zeros_like(action), action), invalid
+        return torch.where(invalid, torch.zeros_like(action), action.clamp(-1.0, 1.0)), invalid
