@@ -130,15 +130,77 @@ def test_observation_layout_and_flange_position() -> None:
     torch.testing.assert_close(qdot, (0.3 * limits).expand(3, 7))
 
 
+def _capsule_points(model: mujoco.MjModel, data: mujoco.MjData, geom: int, samples: int = 201) -> np.ndarray:
+    """Points along a capsule's core segment, in the world frame."""
+    axis = data.geom_xmat[geom].reshape(3, 3)[:, 2]
+    t = np.linspace(-1.0, 1.0, samples)[:, None] * model.geom_size[geom, 1]
+    return data.geom_xpos[geom] + t * axis
+
+
+def _signed_distance(model: mujoco.MjModel, data: mujoco.MjData, g1: int, g2: int) -> float:
+    """Surface distance of two geoms (negative: they overlap), computed here from the geometry alone.
+
+    Capsules: the closest distance of their core segments minus both radii. The
+    table (a box): the box's signed distance function at 201 points of the
+    capsule's core segment (sampling error below 1 mm), minus its radius.
+    """
+    table = [g for g in (g1, g2) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    if table:
+        (box,) = table
+        (capsule,) = [g for g in (g1, g2) if g != box]
+        points = _capsule_points(model, data, capsule)
+        local = (points - data.geom_xpos[box]) @ data.geom_xmat[box].reshape(3, 3)
+        excess = np.abs(local) - model.geom_size[box]
+        sdf = np.linalg.norm(np.maximum(excess, 0.0), axis=-1) + np.minimum(excess.max(-1), 0.0)
+        return float(sdf.min() - model.geom_size[capsule, 0])
+    (p1, q1), (p2, q2) = (_capsule_points(model, data, g, samples=2) for g in (g1, g2))
+    return _segment_distance(p1, q1, p2, q2) - model.geom_size[g1, 0] - model.geom_size[g2, 0]
+
+
+def _segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> float:
+    """Closest distance of segments p1-q1 and p2-q2 (Ericson, Real-Time Collision Detection, 5.1.9)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f, c, b = d1 @ d1, d2 @ d2, d2 @ r, d1 @ r, d1 @ d2
+    denom = a * e - b * b
+    s = float(np.clip((b * f - c * e) / denom, 0.0, 1.0)) if denom > 1e-12 else 0.0
+    t = (b * s + f) / e
+    if t < 0.0:
+        t, s = 0.0, float(np.clip(-c / a, 0.0, 1.0))
+    elif t > 1.0:
+        t, s = 1.0, float(np.clip((b - c) / a, 0.0, 1.0))
+    return float(np.linalg.norm(p1 + d1 * s - (p2 + d2 * t)))
+
+
 def test_mujoco_contacts_skip_adjacent_links() -> None:
-    # In the ready pose nothing touches; every reported contact must be non-adjacent.
+    """MuJoCo reports a contact for exactly the overlapping geom pairs of non-adjacent bodies.
+
+    The configurations are drawn so that contacts do happen (with the table and
+    between links), and adjacent links' capsules do overlap at their joints, so
+    that both halves of the rule are exercised.
+    """
     model = build_panda_model()
     data = mujoco.MjData(model)
+    parent = model.body_parentid
+    body = model.geom_bodyid
+    pairs = [(g1, g2) for g1 in range(model.ngeom) for g2 in range(g1 + 1, model.ngeom) if body[g1] != body[g2]]
+    counts = {"table": 0, "self": 0, "adjacent_overlap": 0}
     rng = np.random.default_rng(5)
     for q in rng.uniform(Q_MIN, Q_MAX, size=(300, 7)):
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_collision(model, data)
-        for k in range(data.ncon):
-            b1, b2 = sorted(model.geom_bodyid[[data.contact[k].geom1, data.contact[k].geom2]])
-            assert b2 - b1 != 1 or b1 == 0  # body ids: world 0, link0 1, ..., link7 8
+        reported = {tuple(sorted((data.contact[k].geom1, data.contact[k].geom2))) for k in range(data.ncon)}
+        for g1, g2 in pairs:
+            distance = _signed_distance(model, data, g1, g2)
+            if abs(distance) < 3e-3:  # within the sampling error: either answer is right
+                continue
+            b1, b2 = sorted((body[g1], body[g2]))
+            adjacent = parent[b2] == b1  # a link and its parent (link0 and the world's table included)
+            if distance < 0 and adjacent:
+                counts["adjacent_overlap"] += 1
+            elif distance < 0:
+                counts["table" if b1 == 0 else "self"] += 1
+            expected = distance < 0 and not adjacent
+            assert ((g1, g2) in reported) == expected, (model.geom(g1).name, model.geom(g2).name, distance, q)
+    # Not vacuous: each kind occurred (counts over 300 configurations, seed 5).
+    assert counts["table"] > 10 and counts["self"] > 10 and counts["adjacent_overlap"] > 100, counts
