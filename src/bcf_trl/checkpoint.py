@@ -126,7 +126,7 @@ def load_checkpoint(
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means an unusable file
-        raise CheckpointError(f"checkpoint: cannot read {str(path)!r} ({type(err).__name__})") from err
+        raise CheckpointError(f"checkpoint: cannot read {str(path)!r}: truncated, corrupted or not a torch file ({type(err).__name__})") from err
     if not _looks_like_a_checkpoint(state):
         raise CheckpointError(f"checkpoint: {str(path)!r} is not a bcf_trl checkpoint (no config, env_name and agent weights)")
     if expect_env is not None and state["env_name"] != expect_env:
