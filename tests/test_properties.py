@@ -24,7 +24,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.deploy import DeployedBCF
 from bcf_trl.ensemble import EnsembleActor, make_actor_network
-from bcf_trl.fusion import PRIOR_ACTION_CLIP
+from bcf_trl.fusion import PRIOR_ACTION_CLIP, PRIOR_SPACES
 from bcf_trl.policies import BCFPolicy
 from bcf_trl.priors import ControlPrior
 
@@ -49,8 +49,10 @@ NETWORK = make_actor_network(MEMBERS, OBS, ACT, (8,))
 OUTPUT_LAYER = NETWORK[0]._linears[-1]
 BASE_WEIGHT, BASE_BIAS = OUTPUT_LAYER.weight.detach().clone(), OUTPUT_LAYER.bias.detach().clone()
 ACTOR = EnsembleActor(NETWORK, MEMBERS)
-PRIOR = ControlPrior(EchoController(), sigma_d=0.3, sigma_model=0.0, num_samples=1)
-POLICIES = {space: BCFPolicy(ACTOR, PRIOR, prior_space=space) for space in ("atanh", "raw")}
+POLICIES = {
+    space: BCFPolicy(ACTOR, ControlPrior(EchoController(), sigma_d=0.3, sigma_model=0.0, num_samples=1, space=space))
+    for space in PRIOR_SPACES
+}
 DEPLOYED = {space: DeployedBCF(p, {"observation": (OBS,), "x": (ACT,)}) for space, p in POLICIES.items()}
 
 # Values a sensor or a controller can produce: ordinary, huge, at the bounds, beyond them, broken.
@@ -125,7 +127,7 @@ def check_expected(action, fallback, prior_invalid, safe_stop, obs, x, mode, spa
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(inputs=step_inputs(), mode=st.sampled_from(MODES), space=st.sampled_from(("atanh", "raw")), explore=st.booleans())
+@given(inputs=step_inputs(), mode=st.sampled_from(MODES), space=st.sampled_from(PRIOR_SPACES), explore=st.booleans())
 def test_bcf_policy_actions_are_finite_bounded_and_flagged(inputs, mode, space, explore):
     obs, x, scales = inputs
     set_member_scales(scales)
@@ -140,7 +142,7 @@ def test_bcf_policy_actions_are_finite_bounded_and_flagged(inputs, mode, space, 
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(inputs=step_inputs(max_batch=1), mode=st.sampled_from(MODES), space=st.sampled_from(("atanh", "raw")))
+@given(inputs=step_inputs(max_batch=1), mode=st.sampled_from(MODES), space=st.sampled_from(PRIOR_SPACES))
 def test_act_is_finite_bounded_and_says_what_happened(inputs, mode, space):
     obs, x, scales = inputs
     set_member_scales(scales)
