@@ -1,5 +1,7 @@
 """Exceptions raised by bcf_trl."""
 
+import re
+
 
 class BCFError(Exception):
     """Base class of the errors this package raises on purpose."""
@@ -28,8 +30,6 @@ def with_field_prefix(err: ConfigError, prefix: str) -> ConfigError:
     configuration that argument lives. A message that does not start with a
     bare field name (or already starts with ``prefix``) is kept as it is.
     """
-    import re
-
     message = str(err)
     if message.startswith(prefix) or not re.match(r"^[A-Za-z_][\w\[\]]*(\.[\w\[\]]+)*:", message):
         return err

@@ -206,11 +206,13 @@ class Trainer:
             restore_buffer(self.buffer, state["buffer"])
             self.frames = int(state["frames"])
             self.updates = int(state["updates"])
-            state["rng"]["torch"], state["rng"]["numpy"], state["rng"]["python"]  # noqa: B018 - present, or not resumable
+            missing = [name for name in ("torch", "numpy", "python") if name not in state["rng"]]
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             raise CheckpointError(
                 f"checkpoint: {str(self.checkpoint_path)!r} cannot be resumed ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
             ) from err
+        if missing:
+            raise CheckpointError(f"checkpoint: {str(self.checkpoint_path)!r} cannot be resumed (no RNG states {missing})")
         self.last_checkpoint_frames = self.frames
         # Applied when training starts: building the collector draws random numbers.
         self._resume_rng = state["rng"]
