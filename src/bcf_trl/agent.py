@@ -20,6 +20,7 @@ from torch import nn
 from torchrl.envs import EnvBase, Transform
 from torchrl.objectives import LossModule, SoftUpdate
 
+from bcf_trl.exceptions import ConfigError, with_field_prefix
 from bcf_trl.priors import ControlPrior, make_controller
 
 # What every loss reads; an agent adds its own keys (``Agent.transition_keys``).
@@ -115,7 +116,10 @@ def sensor_noise(cfg: Mapping[str, Any]) -> float | dict:
 
 def make_prior(cfg: Mapping[str, Any], env: EnvBase) -> ControlPrior:
     """The Monte-Carlo control prior of ``cfg.prior`` for ``env``."""
-    controller = make_controller(cfg["prior"]["name"], env, **dict(cfg["prior"].get("options") or {}))
+    try:
+        controller = make_controller(cfg["prior"]["name"], env, **dict(cfg["prior"].get("options") or {}))
+    except ConfigError as err:  # the controller names its option; the run knows it as prior.options.<name>
+        raise with_field_prefix(err, "prior" if str(err).startswith("prior") else "prior.options.") from err
     return ControlPrior(
         controller,
         sigma_d=cfg["sigma_d"],

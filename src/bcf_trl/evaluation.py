@@ -62,8 +62,10 @@ def evaluate_modes(
     Returns:
         ``({mode: summary}, {mode: rollout})``; the summaries have the task's
         DESIGN §4 keys plus ``fallback_rate`` (share of steps that fell back
-        to the prior) and ``prior_share_mean``, each ``None`` where the
-        policy does not write it.
+        to the prior), ``prior_invalid_rate`` (share of steps whose prior was
+        NaN / inf, acted on the policy alone), ``safe_stop_rate`` (share of
+        steps that executed the zero command because neither was usable) and
+        ``prior_share_mean``, each ``None`` where the policy does not write it.
     """
     summaries: dict[str, dict[str, Any]] = {}
     rollouts: dict[str, TensorDictBase] = {}
@@ -71,6 +73,8 @@ def evaluate_modes(
         rollout = rollout_mode(env, policy, mode, seed)
         summary = dict(env.summarize(env.episode_metrics(rollout)))
         summary["fallback_rate"] = _mean_or_none(rollout, "fallback")
+        for flag in ("prior_invalid", "safe_stop"):
+            summary[f"{flag}_rate"] = _mean_or_none(rollout, flag)
         summary["prior_share_mean"] = _mean_or_none(rollout, "prior_share")
         summaries[mode] = summary
         if keep_rollouts:

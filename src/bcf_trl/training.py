@@ -33,7 +33,8 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from bcf_trl.agent import TRANSITION_KEYS, Agent, make_agent
-from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
+from bcf_trl.checkpoint import load_agent_weights, load_checkpoint, save_checkpoint
+from bcf_trl.exceptions import CheckpointError, ConfigError, with_field_prefix
 from bcf_trl.config import validate_training
 from bcf_trl.diagnostics import critic_diagnostics
 from bcf_trl.envs import make_env
@@ -66,7 +67,10 @@ def make_task_env(cfg: Mapping[str, Any], batch: int) -> EnvBase:
     """The task of ``cfg.env`` with ``batch`` worlds."""
     options = {k: v for k, v in cfg["env"].items() if k != "name"}
     options["batch_size"] = [batch]
-    return make_env(cfg["env"]["name"], **options)
+    try:
+        return make_env(cfg["env"]["name"], **options)
+    except ConfigError as err:
+        raise with_field_prefix(err, "env.") from err
 
 
 def make_training_env(cfg: Mapping[str, Any], batch: int, env_transform=None) -> EnvBase:
@@ -200,10 +204,18 @@ class Trainer:
 
     def _restore(self) -> None:
         state = load_checkpoint(self.checkpoint_path, expect_env=self.cfg["env"]["name"], expect_config=self.cfg)
-        self.agent.load_state_dict(state["agent"])
-        restore_buffer(self.buffer, state["buffer"])
-        self.frames = int(state["frames"])
-        self.updates = int(state["updates"])
+        load_agent_weights(self.agent, state, self.checkpoint_path)
+        try:
+            restore_buffer(self.buffer, state["buffer"])
+            self.frames = int(state["frames"])
+            self.updates = int(state["updates"])
+            missing = [name for name in ("torch", "numpy", "python") if name not in state["rng"]]
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise CheckpointError(
+                f"checkpoint: {str(self.checkpoint_path)!r} cannot be resumed ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
+            ) from err
+        if missing:
+            raise CheckpointError(f"checkpoint: {str(self.checkpoint_path)!r} cannot be resumed (no RNG states {missing})")
         self.last_checkpoint_frames = self.frames
         # Applied when training starts: building the collector draws random numbers.
         self._resume_rng = state["rng"]
@@ -240,6 +252,9 @@ class Trainer:
                 d[name] = d.get(name, 0.0) + float(value.float().reshape(data.numel(), -1).mean(-1).sum())
             else:
                 d[name] = d.get(name, 0) + int(value.sum())
+        for flag in ("prior_invalid", "safe_stop"):  # faults the policy survived, counted not hidden
+            if flag in data.keys():
+                d[flag] = d.get(flag, 0) + int(data[flag].sum())
         d["reward"] = d.get("reward", 0.0) + float(data["next", "reward"].sum())
         d["episodes"] = d.get("episodes", 0) + int(data["next", "done"].sum())
         for flag in ("collision", "joint_limit"):
@@ -256,9 +271,9 @@ class Trainer:
             "train/reward_per_step": d.get("reward", 0.0) / frames,
             "train/episodes": d.get("episodes", 0),
         })
-        for flag in ("collisions", "joint_limits"):
+        for flag, name in (("prior_invalid", "prior_invalid"), ("safe_stop", "safe_stops"), ("collisions", "collisions"), ("joint_limits", "joint_limits")):
             if flag in d:
-                row["train/" + flag] = d[flag]
+                row["train/" + name] = d[flag]
         return row
 
     def evaluate(self, keep_rollouts: bool = False):

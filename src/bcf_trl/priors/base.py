@@ -20,6 +20,7 @@ from tensordict.utils import NestedKey
 
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import PRIOR_SPACES, prior_presquash_gaussian
+from bcf_trl.priors.validity import flag_invalid_samples, nonfinite_sensors
 
 ControllerOutput = Union[torch.Tensor, tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
 ScaleLike = Union[float, Sequence[float], torch.Tensor]
@@ -120,9 +121,11 @@ class ControlPrior(TensorDictModuleBase):
             ``sigma_d`` is always in action units.
 
     Reads ``controller.in_keys``; writes ``prior_loc`` and ``prior_scale`` (action
-    units), ``prior_presquash_loc`` and ``prior_presquash_scale`` (fusion space) and,
-    when the controller reports diagnostics, ``("prior_info", name)`` (boolean
-    flags are OR-ed over the samples, numbers averaged).
+    units), ``prior_presquash_loc`` and ``prior_presquash_scale`` (fusion space) and
+    ``("prior_info", name)`` for the controller's diagnostics (boolean flags are
+    OR-ed over the samples, numbers averaged) and for ``invalid``: True where a
+    sample's action or the sensors it read were NaN or inf; the Gaussian there
+    is a finite placeholder (mean 0, std sigma_d) that must not be acted on.
     """
 
     def __init__(
@@ -221,6 +224,8 @@ class ControlPrior(TensorDictModuleBase):
             noise = self.sample_noise(tensordict, self.generator if generator is None else generator)
         tiled = self._tiled_noisy_sensors(tensordict, noise)
         actions, info = split_controller_output(self.controller(tiled))
+        # NaN / inf never reach the moments; info["invalid"] says where they were.
+        actions, info = flag_invalid_samples(tensordict, self.in_keys, actions, info)
         # Mean as first sample plus the mean deviation from it: exact when all
         # samples agree (sigma_model = 0) and better conditioned in float32.
         anchor = actions[0]
@@ -242,3 +247,19 @@ class ControlPrior(TensorDictModuleBase):
         """The controller's own action on the noiseless sensors (deploy mode ``prior``)."""
         action, _ = split_controller_output(self.controller(tensordict.select(*self.in_keys)))
         return action
+
+    @torch.no_grad()
+    def checked_action(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`deterministic_action` with its faults made visible.
+
+        Returns:
+            ``(action, invalid)``: ``invalid`` ``[*batch, 1]`` is True where the
+            action or the sensors it read were NaN or inf; the action is the
+            zero command there (the safe stop), and elsewhere the controller's
+            action within the action box [-1, 1] (a controller that overshoots
+            saturates, as its actuator would; the fused modes bound the action by tanh).
+        """
+        action = self.deterministic_action(tensordict)
+        invalid = ~torch.isfinite(action).all(-1, keepdim=True)
+        invalid |= nonfinite_sensors(tensordict, self.in_keys).unsqueeze(-1)
+        return torch.where(invalid, torch.zeros_like(action), action.clamp(-1.0, 1.0)), invalid
