@@ -4,6 +4,7 @@
     python recipes/evaluate.py env=nav checkpoint=PATH env.arena_file=envs/navigation/arenas/office.yaml
     python recipes/evaluate.py env=panda checkpoint=PATH 'env.goal_region.x=[-0.6,-0.3]'
     python recipes/evaluate.py env=nav algo=prior prior=apf episodes=50 seed=0
+    python recipes/evaluate.py env=nav checkpoint=PATH episodes=1 video=true      # one GIF per mode
 
 The evaluation conditions (env.* options) come from the command line; the
 agent (members, networks, prior, sigma_d, ...) from the checkpoint.
@@ -12,8 +13,15 @@ agent (members, networks, prior, sigma_d, ...) from the checkpoint.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
+
+# MuJoCo picks its GL backend when it is first imported; without a display the
+# default (GLFW) cannot open a context, so headless rendering (panda videos)
+# asks for EGL unless the caller chose a backend. Nothing else uses GL.
+if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
 
 import hydra
 from hydra.core.hydra_config import HydraConfig

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -103,6 +104,37 @@ def test_evaluate_on_an_arena_file_that_is_not_shipped(nav_run, tmp_path):
     shutil.copy(shipped, custom)
     proc = run(EVALUATE, "env=nav", f"checkpoint={nav_run / 'checkpoint.pt'}", "episodes=2", f"env.arena_file={custom}", f"hydra.run.dir={tmp_path / 'eval'}")
     assert set(last_json(proc.stdout)["modes"]) == {"prior", "policy", "bcf"}
+
+
+def test_evaluate_video_writes_one_gif_per_mode_with_a_frame_per_step(nav_run, tmp_path):
+    from PIL import Image
+
+    from bcf_trl.agent import make_agent
+    from bcf_trl.checkpoint import load_checkpoint
+    from bcf_trl.evaluation import evaluate_modes
+    from bcf_trl.training import make_task_env
+
+    horizon, dpi = 40, 40  # a short episode and small frames keep the test to seconds
+    checkpoint = nav_run / "checkpoint.pt"
+    overrides = (f"env.max_episode_steps={horizon}", "episodes=1", "seed=0")
+    proc = run(EVALUATE, "env=nav", f"checkpoint={checkpoint}", *overrides, "video=true", f"video_dpi={dpi}", f"hydra.run.dir={tmp_path}")
+    videos = [Path(p) for p in last_json(proc.stdout)["videos"]]
+    assert [p.name for p in videos] == [f"video_nav_{mode}.gif" for mode in ("prior", "policy", "bcf")]
+    # The episode lengths, from an evaluation of the same checkpoint and seed in this process.
+    state = load_checkpoint(checkpoint, expect_env="nav")
+    cfg = {**state["config"], "env": {**state["config"]["env"], "max_episode_steps": horizon}}
+    env = make_task_env(cfg, 1)
+    agent = make_agent(cfg, env)
+    agent.load_state_dict(state["agent"])
+    _, rollouts = evaluate_modes(env, agent.policy, ["prior", "policy", "bcf"], seed=0, keep_rollouts=True)
+    for path, (mode, rollout) in zip(videos, rollouts.items()):
+        done = rollout.get(("next", "done"))[0, :, 0]
+        steps = int(torch.nonzero(done)[0]) + 1
+        with Image.open(path) as gif:
+            assert gif.format == "GIF" and gif.size == (8 * dpi, round(4.5 * dpi)), (mode, gif.size)
+            assert gif.n_frames == steps, (mode, gif.n_frames, steps)
+            gif.seek(gif.n_frames - 1)  # every frame decodes
+            assert np.asarray(gif.convert("RGB")).std() > 0
 
 
 def params_of(checkpoint: Path) -> dict[str, torch.Tensor]:

@@ -10,6 +10,11 @@ checkpoint: null       # a checkpoint.pt of recipes/bcf_sac.py (not needed with 
 episodes: 20
 seed: 0
 plot: false            # write the paper-style figures into the run folder
+video: false           # write video_<env>_<mode>.gif of one episode per mode into the run folder (panda: needs MUJOCO_GL)
+video_episode: 0       # which evaluation episode the videos show
+video_every: 1         # keep every k-th step (1: one frame per step)
+video_fps: 20          # GIF frame rate (the tasks run at 10 Hz / 20 Hz)
+video_dpi: 80          # nav frames are round([8, 4.5] * dpi) pixels
 modes: null            # default: all three with a checkpoint, [prior] with algo=prior
 progress: false
 

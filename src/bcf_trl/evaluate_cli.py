@@ -32,7 +32,7 @@ def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
 
 
 def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
-    """Evaluates the requested deploy modes and writes ``eval.json`` (and figures with ``plot``)."""
+    """Evaluates the requested deploy modes and writes ``eval.json`` (figures with ``plot``, GIFs with ``video``)."""
     validate_evaluation(cfg)
     episodes, seed = cfg["episodes"], cfg["seed"]
     torch.set_num_threads(int(cfg.get("threads", 1)))
@@ -44,7 +44,13 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
     agent = make_agent(agent_cfg, env)
     if state is not None:
         agent.load_state_dict(state["agent"])
-    summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=bool(cfg.get("plot")))
+    if cfg.get("video"):
+        from bcf_trl.video import check_video_options, require_renderer
+
+        check_video_options(cfg)
+        require_renderer(env)  # fail before the rollouts, not after them
+    keep = bool(cfg.get("plot") or cfg.get("video"))
+    summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=keep)
     result = {
         "env": agent_cfg["env"]["name"],
         "algo": cfg["algo"]["name"],
@@ -60,6 +66,10 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
         from bcf_trl.deployment_plots import plot_deployment
 
         result["figures"] = [str(p) for p in plot_deployment(env, agent.policy, rollouts, run_dir)]
+    if cfg.get("video"):
+        from bcf_trl.video import write_videos
+
+        result["videos"] = [str(p) for p in write_videos(env, rollouts, run_dir, cfg)]
     (run_dir / "eval.json").write_text(json.dumps(result, indent=2))
     print(format_table(summaries))
     return result

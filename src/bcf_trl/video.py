@@ -1,0 +1,351 @@
+"""Videos of evaluation episodes: one GIF per deploy mode, the same episode, mode and step overlaid.
+
+- ``nav``: a top-down matplotlib animation of the arena (drawn by
+  :func:`bcf_trl.envs.navigation.plot.plot_trajectory`), the robot and its
+  heading, the laser beams of every step (hits red, misses grey), the goal and
+  the path so far; in ``bcf`` mode the path is coloured by the policy's std
+  (the ensemble's, mean over the two actions) of the step that drove it, the
+  quantity that hands control between policy and prior.
+- ``panda``: frames of MuJoCo's off-screen renderer (``mujoco.Renderer``) of
+  the arm replayed from the rollout's joint positions, with the goal as a red
+  sphere; it needs an OpenGL backend (``MUJOCO_GL=egl`` or ``osmesa``).
+
+Frame ``k`` shows the world after step ``k + 1``, so an episode of ``T`` steps
+(up to its first ``done``) gives ``T`` frames (``every`` keeps every k-th).
+
+The writer is matplotlib's ``PillowWriter``: Pillow is a dependency of
+matplotlib, so a GIF needs no display, no GL and no ffmpeg, on any machine the
+README's install works on (an mp4 would need an ffmpeg binary). Matplotlib
+uses its Agg backend here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+from matplotlib.animation import PillowWriter  # noqa: E402
+from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+from tensordict import TensorDictBase  # noqa: E402
+
+from bcf_trl.deployment_plots import episode_end, policy_std  # noqa: E402
+from bcf_trl.exceptions import BCFError, ConfigError  # noqa: E402
+from bcf_trl.plotting import MODE_COLOURS  # noqa: E402
+
+# Figure size in inches: a frame is round(NAV_FIGSIZE * dpi) pixels.
+NAV_FIGSIZE = (8.0, 4.5)
+PANDA_FRAME = (240, 320)  # height, width in pixels of the MuJoCo render
+PANDA_CAMERA = {"lookat": (0.25, 0.0, 0.3), "distance": 1.9, "azimuth": 150.0, "elevation": -25.0}
+STD_CMAP = "plasma"
+
+
+class RenderError(BCFError):
+    """MuJoCo's off-screen renderer has no OpenGL backend on this machine."""
+
+
+def check_video_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Validates the video options of an evaluation run.
+
+    Args:
+        options: ``video_fps`` (frames per second of the GIF), ``video_every``
+            (keep every k-th step), ``video_dpi`` (pixels per inch of the nav
+            figure), ``video_episode`` (which evaluation episode); missing keys
+            take their defaults 20, 1, 80, 0.
+
+    Returns:
+        ``{"fps", "every", "dpi", "episode"}`` as validated numbers.
+    """
+    checked = {}
+    for key, default in (("video_fps", 20), ("video_every", 1), ("video_dpi", 80), ("video_episode", 0)):
+        value = options.get(key, default)
+        low = 0 if key == "video_episode" else 1
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ConfigError(f"{key}: expected an integer >= {low}, got {value!r}")
+        checked[key.removeprefix("video_")] = value
+    return checked
+
+
+# --------------------------------------------------------------------- navigation
+
+
+def _nav_frames(rollout: TensorDictBase, episode: int) -> dict[str, np.ndarray]:
+    """Per-step arrays of one episode, up to its first ``done``."""
+    end = episode_end(rollout, episode)
+    nxt = rollout.get("next")
+    return {
+        "start": rollout.get("pose")[episode, 0, :2].numpy(),
+        "pose": nxt.get("pose")[episode, : end + 1].numpy(),
+        "laser": nxt.get(("sensors", "laser"))[episode, : end + 1].numpy(),
+        "collision": nxt.get("collision")[episode, : end + 1, 0].numpy(),
+        "reached": nxt.get("goal_reached")[episode, : end + 1, 0].numpy(),
+    }
+
+
+def write_nav_video(
+    env: Any, rollout: TensorDictBase, mode: str, path: str | Path, episode: int = 0, fps: int = 20, every: int = 1, dpi: int = 80
+) -> Path:
+    """Animates one navigation episode top-down and writes it as a GIF.
+
+    Args:
+        env: the evaluation ``NavigationEnv`` (layouts, beam angles, radii).
+        rollout: the mode's evaluation rollout, ``[episodes, T]``.
+        mode: the deploy mode, overlaid; ``bcf`` colours the path by the policy's std.
+        path: the GIF to write.
+        episode: which episode of the batch.
+        fps: GIF frame rate.
+        every: keep every k-th step.
+        dpi: pixels per inch; a frame is ``round(NAV_FIGSIZE * dpi)`` pixels.
+
+    Returns:
+        The path written.
+    """
+    from bcf_trl.envs.navigation.plot import plot_trajectory
+
+    data = _nav_frames(rollout, episode)
+    steps = len(data["pose"])
+    xy = np.concatenate([data["start"][None], data["pose"][:, :2]])
+    std = policy_std(rollout, episode, steps - 1) if mode == "bcf" and "policy_scale" in rollout.keys() else None
+    share = rollout.get("prior_share")[episode, :steps].mean(-1).numpy() if std is not None else None
+    layout = env.layout(int(rollout.get("layout_id")[episode, 0, 0]))
+
+    fig = plt.figure(figsize=NAV_FIGSIZE)
+    ax = fig.add_axes((0.07, 0.1, 0.8 if std is not None else 0.9, 0.8))
+    # The arena, start and goal, as in the static figures; the path is animated below.
+    plot_trajectory(ax, layout, xy[:1], None, xy[0], rollout.get("goal_pos")[episode, 0].numpy(),
+                    goal_radius=env.goal_radius, robot_radius=env.robot_radius)  # fmt: skip
+    ax.set_xlabel("")
+    ax.set_ylabel("")
+    ax.tick_params(labelsize=7)
+    if std is not None:
+        norm = Normalize(vmin=float(std.min()), vmax=max(float(std.max()), float(std.min()) + 1e-6))
+        path_lines = LineCollection([], cmap=STD_CMAP, norm=norm, linewidths=2.5, zorder=3)
+        bar_ax = fig.add_axes((0.89, 0.1, 0.02, 0.8))
+        fig.colorbar(ScalarMappable(norm=norm, cmap=STD_CMAP), cax=bar_ax).set_label("policy std", fontsize=8)
+        bar_ax.tick_params(labelsize=7)
+    else:
+        path_lines = LineCollection([], colors=MODE_COLOURS.get(mode, "tab:blue"), linewidths=2.5, zorder=3)
+    ax.add_collection(path_lines)
+    beams = LineCollection([], linewidths=0.6, zorder=2)
+    ax.add_collection(beams)
+    robot = Circle((0.0, 0.0), env.robot_radius, fc="tab:cyan", ec="k", zorder=4)
+    ax.add_patch(robot)
+    (heading,) = ax.plot([], [], color="k", lw=1.5, zorder=5)
+    label = ax.text(0.01, 0.98, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace",
+                    bbox={"fc": "white", "alpha": 0.8, "ec": "none"}, zorder=6)  # fmt: skip
+    angles = np.asarray(env.beam_angles)
+    segments = np.stack([xy[:-1], xy[1:]], axis=1)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi):
+        for t in range(0, steps, every):
+            x, y, yaw = data["pose"][t]
+            ranges = data["laser"][t]
+            ends = np.stack([x + ranges * np.cos(yaw + angles), y + ranges * np.sin(yaw + angles)], axis=-1)
+            beams.set_segments(np.stack([np.broadcast_to((x, y), ends.shape), ends], axis=1))
+            beams.set_color(np.where((ranges < env.laser_range)[:, None], (0.85, 0.1, 0.1, 0.8), (0.5, 0.5, 0.5, 0.35)))
+            path_lines.set_segments(segments[: t + 1])
+            if std is not None:
+                path_lines.set_array(std[: t + 1])
+            robot.center = (x, y)
+            robot.set_facecolor("k" if data["collision"][t] else "tab:cyan")
+            heading.set_data([x, x + env.robot_radius * math.cos(yaw)], [y, y + env.robot_radius * math.sin(yaw)])
+            status = "collision" if data["collision"][t] else ("at goal" if data["reached"][t] else "")
+            text = f"{mode:<6} step {t + 1:>3}/{steps} {status}"
+            if std is not None:
+                text += f"\npolicy std {std[t]:.2f}  prior share {share[t]:.2f}"
+            label.set_text(text)
+            writer.grab_frame()
+    plt.close(fig)
+    return path
+
+
+# -------------------------------------------------------------------------- panda
+
+
+def make_renderer(model: Any, height: int, width: int) -> Any:
+    """A ``mujoco.Renderer`` of the model, or a one-line :class:`RenderError` where no GL backend exists.
+
+    Args:
+        model: the ``mujoco.MjModel`` to render.
+        height: frame height in pixels.
+        width: frame width in pixels.
+
+    Returns:
+        The renderer; close it with ``renderer.close()``.
+    """
+    import os
+
+    import mujoco
+
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as error:  # the backends fail with FatalError, AttributeError, ImportError, RuntimeError
+        backend = os.environ.get("MUJOCO_GL") or "default (glfw, needs a display)"
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise RenderError(
+            f"video: MuJoCo's off-screen renderer has no OpenGL backend here (MUJOCO_GL={backend}: {reason}); "
+            "install one and select it, e.g. `apt-get install -y libosmesa6` with MUJOCO_GL=osmesa, or libegl1 with "
+            "MUJOCO_GL=egl (navigation videos need no GL)"
+        ) from None
+
+
+def require_renderer(env: Any) -> None:
+    """Raises :class:`RenderError` before an evaluation whose videos would need a GL backend that is missing.
+
+    Args:
+        env: the evaluation env; only ``panda`` videos render with MuJoCo.
+    """
+    if getattr(env, "env_name", None) == "panda":
+        make_renderer(env.model, 16, 16).close()
+
+
+def _add_goal_marker(scene: Any, goal: np.ndarray, radius: float) -> None:
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom:
+        return
+    geom = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([radius, 0.0, 0.0]), np.asarray(goal, float),
+                        np.eye(3).reshape(-1), np.array([0.9, 0.1, 0.1, 0.6], dtype=np.float32))  # fmt: skip
+    scene.ngeom += 1
+
+
+def render_panda_frames(env: Any, rollout: TensorDictBase, episode: int = 0, every: int = 1) -> np.ndarray:
+    """Renders one Panda episode from its joint positions.
+
+    Args:
+        env: the evaluation ``PandaReachEnv`` (its ``model`` and ``goal_threshold``).
+        rollout: an evaluation rollout, ``[episodes, T]``.
+        episode: which episode of the batch.
+        every: keep every k-th step.
+
+    Returns:
+        ``[frames, height, width, 3]`` uint8 RGB frames (``PANDA_FRAME`` in size).
+    """
+    import mujoco
+
+    end = episode_end(rollout, episode)
+    qpos = rollout.get(("next", "sensors", "qpos"))[episode, : end + 1].double().numpy()
+    goal = rollout.get(("sensors", "goal_pos"))[episode, 0].double().numpy()
+    height, width = PANDA_FRAME
+    renderer = make_renderer(env.model, height, width)
+    try:
+        data = mujoco.MjData(env.model)
+        camera = mujoco.MjvCamera()
+        camera.lookat[:] = PANDA_CAMERA["lookat"]
+        camera.distance, camera.azimuth, camera.elevation = (PANDA_CAMERA[k] for k in ("distance", "azimuth", "elevation"))
+        frames = []
+        for t in range(0, end + 1, every):
+            data.qpos[:] = qpos[t]
+            mujoco.mj_kinematics(env.model, data)
+            renderer.update_scene(data, camera)
+            _add_goal_marker(renderer.scene, goal, env.goal_threshold)
+            frames.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    return np.stack(frames)
+
+
+def write_panda_video(
+    env: Any, rollout: TensorDictBase, mode: str, path: str | Path, episode: int = 0, fps: int = 20, every: int = 1
+) -> Path:
+    """Writes one Panda episode as a GIF of rendered frames with the mode, step and task state overlaid.
+
+    Args:
+        env: the evaluation ``PandaReachEnv``.
+        rollout: the mode's evaluation rollout, ``[episodes, T]``.
+        mode: the deploy mode, overlaid.
+        path: the GIF to write.
+        episode: which episode of the batch.
+        fps: GIF frame rate.
+        every: keep every k-th step.
+
+    Returns:
+        The path written; frames are ``PANDA_FRAME`` pixels.
+    """
+    frames = render_panda_frames(env, rollout, episode, every)
+    end = episode_end(rollout, episode)
+    nxt = rollout.get("next")
+    manip = nxt.get("manipulability")[episode, : end + 1, 0].numpy()
+    distance = nxt.get("goal_distance")[episode, : end + 1, 0].numpy()
+    std = policy_std(rollout, episode, end) if "policy_scale" in rollout.keys() else None
+    height, width = PANDA_FRAME
+    dpi = 100  # the figure is exactly the frame: width / dpi by height / dpi inches
+    fig = plt.figure(figsize=(width / dpi, height / dpi))
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_axis_off()
+    image = ax.imshow(frames[0], interpolation="nearest")
+    label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=7, family="monospace",
+                    bbox={"fc": "white", "alpha": 0.75, "ec": "none"})  # fmt: skip
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi):
+        for frame, t in zip(frames, range(0, end + 1, every)):
+            image.set_data(frame)
+            text = f"{mode:<6} step {t + 1:>3}/{end + 1}\nmanipulability {manip[t]:.3f}\ngoal distance {distance[t]:.2f} m"
+            if std is not None and mode == "bcf":
+                text += f"\npolicy std {std[t]:.2f}"
+            label.set_text(text)
+            writer.grab_frame()
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------- entry
+
+
+def write_videos(
+    env: Any, rollouts: Mapping[str, TensorDictBase], run_dir: str | Path, options: Mapping[str, Any] | None = None
+) -> list[Path]:
+    """Writes ``video_<env>_<mode>.gif`` into ``run_dir`` for every evaluated mode, all of the same episode.
+
+    Args:
+        env: the evaluation env the rollouts came from (``env_name`` ``nav`` or ``panda``).
+        rollouts: ``{mode: rollout}`` from :func:`~bcf_trl.evaluation.evaluate_modes`.
+        run_dir: the folder the GIFs are written to.
+        options: holds the ``video_*`` options of :func:`check_video_options` (other keys are ignored).
+
+    Returns:
+        The paths written, in the order of ``rollouts``.
+    """
+    checked = check_video_options(options or {})
+    name = getattr(env, "env_name", None)
+    if name not in ("nav", "panda"):
+        raise ConfigError(f"env: no videos for env_name={name!r}; expected 'nav' or 'panda'")
+    paths = []
+    for mode, rollout in rollouts.items():
+        if checked["episode"] >= rollout.shape[0]:
+            raise ConfigError(f"video_episode: {checked['episode']} is not one of the {rollout.shape[0]} evaluated episodes")
+        path = Path(run_dir) / f"video_{name}_{mode}.gif"
+        if name == "nav":
+            write_nav_video(env, rollout, mode, path, checked["episode"], checked["fps"], checked["every"], checked["dpi"])
+        else:
+            write_panda_video(env, rollout, mode, path, checked["episode"], checked["fps"], checked["every"])
+        paths.append(path)
+    return paths
+
+
+__all__ = [
+    "NAV_FIGSIZE",
+    "PANDA_FRAME",
+    "RenderError",
+    "check_video_options",
+    "make_renderer",
+    "render_panda_frames",
+    "require_renderer",
+    "write_nav_video",
+    "write_panda_video",
+    "write_videos",
+]
