@@ -142,6 +142,11 @@ class PandaReachEnv(EnvBase):
             done=flag(), terminated=flag(), truncated=flag(), shape=shape, device=self.device
         )
 
+    @property
+    def worlds(self) -> tuple[PandaKinematics, ...]:
+        """The worlds' kinematic states (their ``data`` is what a viewer or renderer shows)."""
+        return tuple(self._worlds)
+
     # --------------------------------------------------------------- helpers
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
