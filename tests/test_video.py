@@ -81,3 +81,12 @@ def test_evaluate_panda_video_without_a_gl_backend_fails_in_one_line(tmp_path):
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith("error: video:") and "OpenGL" in last and "MUJOCO_GL=glfw" in last
     assert not (tmp_path / "eval.json").exists()  # it failed before the rollouts
+
+
+def test_subsampled_videos_keep_every_kth_step_and_the_last():
+    from bcf_trl.video import shown_steps
+
+    assert shown_steps(10, 1) == list(range(10))
+    assert shown_steps(10, 4) == [0, 4, 8, 9]
+    assert shown_steps(9, 4) == [0, 4, 8]
+    assert shown_steps(1, 5) == [0]

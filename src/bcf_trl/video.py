@@ -11,7 +11,8 @@
   sphere; it needs an OpenGL backend (``MUJOCO_GL=egl`` or ``osmesa``).
 
 Frame ``k`` shows the world after step ``k + 1``, so an episode of ``T`` steps
-(up to its first ``done``) gives ``T`` frames (``every`` keeps every k-th).
+(up to its first ``done``) gives ``T`` frames (``every`` keeps every k-th step
+and the last one).
 
 The writer is matplotlib's ``PillowWriter``: Pillow is a dependency of
 matplotlib, so a GIF needs no display, no GL and no ffmpeg, on any machine the
@@ -21,6 +22,7 @@ uses its Agg backend here.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -45,7 +47,9 @@ from bcf_trl.plotting import MODE_COLOURS  # noqa: E402
 # Figure size in inches: a frame is round(NAV_FIGSIZE * dpi) pixels.
 NAV_FIGSIZE = (8.0, 4.5)
 PANDA_FRAME = (240, 320)  # height, width in pixels of the MuJoCo render
-PANDA_CAMERA = {"lookat": (0.25, 0.0, 0.3), "distance": 1.9, "azimuth": 150.0, "elevation": -25.0}
+PANDA_CAMERA = {"lookat": (0.2, 0.0, 0.35), "distance": 1.7, "azimuth": 140.0, "elevation": -20.0}
+# The task model has no lights of its own: a brighter headlight than MuJoCo's default.
+PANDA_HEADLIGHT = {"ambient": (0.35, 0.35, 0.35), "diffuse": (0.75, 0.75, 0.75)}
 STD_CMAP = "plasma"
 
 
@@ -76,6 +80,12 @@ def check_video_options(options: Mapping[str, Any]) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------- navigation
+
+
+def shown_steps(steps: int, every: int) -> list[int]:
+    """Indices of the steps a video shows: every ``every``-th of ``steps``, and always the last."""
+    shown = list(range(0, steps, every))
+    return shown if shown[-1] == steps - 1 else [*shown, steps - 1]
 
 
 def _nav_frames(rollout: TensorDictBase, episode: int) -> dict[str, np.ndarray]:
@@ -148,7 +158,7 @@ def write_nav_video(
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = PillowWriter(fps=fps)
     with writer.saving(fig, str(path), dpi):
-        for t in range(0, steps, every):
+        for t in shown_steps(steps, every):
             x, y, yaw = data["pose"][t]
             ranges = data["laser"][t]
             ends = np.stack([x + ranges * np.cos(yaw + angles), y + ranges * np.sin(yaw + angles)], axis=-1)
@@ -239,16 +249,19 @@ def render_panda_frames(env: Any, rollout: TensorDictBase, episode: int = 0, eve
     qpos = rollout.get(("next", "sensors", "qpos"))[episode, : end + 1].double().numpy()
     goal = rollout.get(("sensors", "goal_pos"))[episode, 0].double().numpy()
     height, width = PANDA_FRAME
-    renderer = make_renderer(env.model, height, width)
+    model = copy.copy(env.model)  # visual settings only, on a copy: the task's model stays as it is
+    model.vis.headlight.ambient[:] = PANDA_HEADLIGHT["ambient"]
+    model.vis.headlight.diffuse[:] = PANDA_HEADLIGHT["diffuse"]
+    renderer = make_renderer(model, height, width)
     try:
-        data = mujoco.MjData(env.model)
+        data = mujoco.MjData(model)
         camera = mujoco.MjvCamera()
         camera.lookat[:] = PANDA_CAMERA["lookat"]
         camera.distance, camera.azimuth, camera.elevation = (PANDA_CAMERA[k] for k in ("distance", "azimuth", "elevation"))
         frames = []
-        for t in range(0, end + 1, every):
+        for t in shown_steps(end + 1, every):
             data.qpos[:] = qpos[t]
-            mujoco.mj_kinematics(env.model, data)
+            mujoco.mj_kinematics(model, data)
             renderer.update_scene(data, camera)
             _add_goal_marker(renderer.scene, goal, env.goal_threshold)
             frames.append(renderer.render().copy())
@@ -279,24 +292,25 @@ def write_panda_video(
     nxt = rollout.get("next")
     manip = nxt.get("manipulability")[episode, : end + 1, 0].numpy()
     distance = nxt.get("goal_distance")[episode, : end + 1, 0].numpy()
-    std = policy_std(rollout, episode, end) if "policy_scale" in rollout.keys() else None
+    std = policy_std(rollout, episode, end) if mode == "bcf" and "policy_scale" in rollout.keys() else None
+    share = rollout.get("prior_share")[episode, : end + 1].mean(-1).numpy() if std is not None else None
     height, width = PANDA_FRAME
     dpi = 100  # the figure is exactly the frame: width / dpi by height / dpi inches
     fig = plt.figure(figsize=(width / dpi, height / dpi))
     ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
     ax.set_axis_off()
     image = ax.imshow(frames[0], interpolation="nearest")
-    label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=7, family="monospace",
+    label = ax.text(0.02, 0.03, "", transform=ax.transAxes, va="bottom", fontsize=7, family="monospace",
                     bbox={"fc": "white", "alpha": 0.75, "ec": "none"})  # fmt: skip
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = PillowWriter(fps=fps)
     with writer.saving(fig, str(path), dpi):
-        for frame, t in zip(frames, range(0, end + 1, every)):
+        for frame, t in zip(frames, shown_steps(end + 1, every)):
             image.set_data(frame)
             text = f"{mode:<6} step {t + 1:>3}/{end + 1}\nmanipulability {manip[t]:.3f}\ngoal distance {distance[t]:.2f} m"
-            if std is not None and mode == "bcf":
-                text += f"\npolicy std {std[t]:.2f}"
+            if std is not None:
+                text += f"\npolicy std {std[t]:.2f}\nprior share {share[t]:.2f}"
             label.set_text(text)
             writer.grab_frame()
     plt.close(fig)
@@ -345,6 +359,7 @@ __all__ = [
     "make_renderer",
     "render_panda_frames",
     "require_renderer",
+    "shown_steps",
     "write_nav_video",
     "write_panda_video",
     "write_videos",
