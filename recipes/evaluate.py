@@ -18,9 +18,9 @@ import sys
 from pathlib import Path
 
 # MuJoCo picks its GL backend when it is first imported; without a display the
-# default (GLFW) cannot open a context, so headless rendering (panda videos)
-# asks for EGL unless the caller chose a backend. Nothing else uses GL.
-if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
+# default (GLFW) cannot open a context, so a headless video run (the Panda's
+# frames) asks for EGL unless the caller chose a backend. Nothing else uses GL.
+if "video=true" in (arg.lower() for arg in sys.argv[1:]) and not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
 
 import hydra

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import copy
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -96,6 +99,17 @@ def test_the_physics_is_the_task_worlds_model_and_data(name):
     else:
         np.testing.assert_allclose(env.physics.data.qpos, time_step.observation["qpos"], atol=1e-6)
     assert env.physics.data.time == pytest.approx(env.task.env.control_dt)
+
+
+def test_the_dm_control_envs_need_no_gl():
+    code = (
+        "from torchrl.envs import DMControlWrapper; from torchrl.envs.utils import check_env_specs; "
+        "from bcf_trl.envs.dmc import make_dmc_env\n"
+        "for name in ('nav', 'panda'): check_env_specs(DMControlWrapper(make_dmc_env(name, seed=0)))"
+    )
+    environ = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env={**environ, "MUJOCO_GL": "disable"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 def test_dm_control_env_rejects_a_batch():
