@@ -90,3 +90,9 @@ def test_subsampled_videos_keep_every_kth_step_and_the_last():
     assert shown_steps(10, 4) == [0, 4, 8, 9]
     assert shown_steps(9, 4) == [0, 4, 8]
     assert shown_steps(1, 5) == [0]
+
+
+def test_the_video_episode_must_be_evaluated():
+    with pytest.raises(ConfigError, match="video_episode"):
+        check_video_options({"video_episode": 3}, episodes=3)
+    assert check_video_options({"video_episode": 2}, episodes=3)["episode"] == 2

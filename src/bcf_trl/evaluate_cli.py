@@ -47,7 +47,7 @@ def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any
     if cfg.get("video"):
         from bcf_trl.video import check_video_options, require_renderer
 
-        check_video_options(cfg)
+        check_video_options(cfg, episodes)
         require_renderer(env)  # fail before the rollouts, not after them
     keep = bool(cfg.get("plot") or cfg.get("video"))
     summaries, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=keep)

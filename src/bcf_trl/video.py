@@ -57,7 +57,7 @@ class RenderError(BCFError):
     """MuJoCo's off-screen renderer has no OpenGL backend on this machine."""
 
 
-def check_video_options(options: Mapping[str, Any]) -> dict[str, Any]:
+def check_video_options(options: Mapping[str, Any], episodes: int | None = None) -> dict[str, Any]:
     """Validates the video options of an evaluation run.
 
     Args:
@@ -65,6 +65,7 @@ def check_video_options(options: Mapping[str, Any]) -> dict[str, Any]:
             (keep every k-th step), ``video_dpi`` (pixels per inch of the nav
             figure), ``video_episode`` (which evaluation episode); missing keys
             take their defaults 20, 1, 80, 0.
+        episodes: the number of evaluated episodes, if known (``video_episode`` must be one of them).
 
     Returns:
         ``{"fps", "every", "dpi", "episode"}`` as validated numbers.
@@ -76,6 +77,8 @@ def check_video_options(options: Mapping[str, Any]) -> dict[str, Any]:
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ConfigError(f"{key}: expected an integer >= {low}, got {value!r}")
         checked[key.removeprefix("video_")] = value
+    if episodes is not None and checked["episode"] >= episodes:
+        raise ConfigError(f"video_episode: {checked['episode']} is not one of the {episodes} evaluated episodes")
     return checked
 
 
@@ -334,14 +337,12 @@ def write_videos(
     Returns:
         The paths written, in the order of ``rollouts``.
     """
-    checked = check_video_options(options or {})
+    checked = check_video_options(options or {}, episodes=min(r.shape[0] for r in rollouts.values()) if rollouts else None)
     name = getattr(env, "env_name", None)
     if name not in ("nav", "panda"):
         raise ConfigError(f"env: no videos for env_name={name!r}; expected 'nav' or 'panda'")
     paths = []
     for mode, rollout in rollouts.items():
-        if checked["episode"] >= rollout.shape[0]:
-            raise ConfigError(f"video_episode: {checked['episode']} is not one of the {rollout.shape[0]} evaluated episodes")
         path = Path(run_dir) / f"video_{name}_{mode}.gif"
         if name == "nav":
             write_nav_video(env, rollout, mode, path, checked["episode"], checked["fps"], checked["every"], checked["dpi"])
