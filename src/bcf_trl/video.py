@@ -156,6 +156,8 @@ def write_nav_video(
     label = ax.text(0.01, 0.98, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace",
                     bbox={"fc": "white", "alpha": 0.8, "ec": "none"}, zorder=6)  # fmt: skip
     angles = np.asarray(env.beam_angles)
+    # The range noise makes a miss read a little short of the range: 3 sigma tells hits from misses.
+    hit_below = env.laser_range - 3.0 * env.laser_noise - 1e-6
     segments = np.stack([xy[:-1], xy[1:]], axis=1)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -166,7 +168,7 @@ def write_nav_video(
             ranges = data["laser"][t]
             ends = np.stack([x + ranges * np.cos(yaw + angles), y + ranges * np.sin(yaw + angles)], axis=-1)
             beams.set_segments(np.stack([np.broadcast_to((x, y), ends.shape), ends], axis=1))
-            beams.set_color(np.where((ranges < env.laser_range)[:, None], (0.85, 0.1, 0.1, 0.8), (0.5, 0.5, 0.5, 0.35)))
+            beams.set_color(np.where((ranges < hit_below)[:, None], (0.85, 0.1, 0.1, 0.8), (0.5, 0.5, 0.5, 0.35)))
             path_lines.set_segments(segments[: t + 1])
             if std is not None:
                 path_lines.set_array(std[: t + 1])
