@@ -16,7 +16,7 @@ from bcf_trl.video import RenderError, check_video_options, make_renderer
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("key, value", [("video_fps", 0), ("video_every", 1.5), ("video_dpi", True), ("video_episode", -1)])
+@pytest.mark.parametrize("key, value", [("video", "yes"), ("video_fps", 0), ("video_every", 1.5), ("video_dpi", True), ("video_episode", -1)])
 def test_bad_video_options_are_named(key, value):
     with pytest.raises(ConfigError, match=key):
         check_video_options({key: value})

@@ -61,7 +61,7 @@ def check_video_options(options: Mapping[str, Any], episodes: int | None = None)
     """Validates the video options of an evaluation run.
 
     Args:
-        options: ``video_fps`` (frames per second of the GIF), ``video_every``
+        options: ``video`` (a bool, if present), ``video_fps`` (frames per second of the GIF), ``video_every``
             (keep every k-th step), ``video_dpi`` (pixels per inch of the nav
             figure), ``video_episode`` (which evaluation episode); missing keys
             take their defaults 20, 1, 80, 0.
@@ -70,6 +70,8 @@ def check_video_options(options: Mapping[str, Any], episodes: int | None = None)
     Returns:
         ``{"fps", "every", "dpi", "episode"}`` as validated numbers.
     """
+    if not isinstance(options.get("video", False), bool):
+        raise ConfigError(f"video: expected true or false, got {options['video']!r}")
     checked = {}
     for key, default in (("video_fps", 20), ("video_every", 1), ("video_dpi", 80), ("video_episode", 0)):
         value = options.get(key, default)
