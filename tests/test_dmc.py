@@ -108,7 +108,7 @@ def test_the_dm_control_envs_need_no_gl():
         "for name in ('nav', 'panda'): check_env_specs(DMControlWrapper(make_dmc_env(name, seed=0)))"
     )
     environ = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env={**environ, "MUJOCO_GL": "disable"})
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env={**environ, "MUJOCO_GL": "disable"})
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 

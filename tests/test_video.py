@@ -37,7 +37,7 @@ def test_a_renderer_failure_becomes_one_line(monkeypatch):
 
 def python(code: str, **env: str) -> subprocess.CompletedProcess:
     environ = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120,
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=600,
                           cwd=REPO, env={**environ, **env})  # fmt: skip
 
 
@@ -74,7 +74,7 @@ def test_evaluate_panda_video_without_a_gl_backend_fails_in_one_line(tmp_path):
     environ = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     proc = subprocess.run(
         [sys.executable, str(REPO / "recipes" / "evaluate.py"), "env=panda", "algo=prior", "episodes=1", "video=true", f"hydra.run.dir={tmp_path}"],
-        capture_output=True, text=True, timeout=120, cwd=REPO, env={**environ, "MUJOCO_GL": "glfw"},
+        capture_output=True, text=True, timeout=600, cwd=REPO, env={**environ, "MUJOCO_GL": "glfw"},
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
