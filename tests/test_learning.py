@@ -63,7 +63,7 @@ def train(tmp_path, seed: int, *overrides: str) -> dict:
 def test_bcf_beats_its_slow_prior(tmp_path, seed):
     modes = train(tmp_path, seed)
     prior, policy, bcf = (modes[m]["return_mean"] for m in ("prior", "policy", "bcf"))
-    # Measured: prior -14.5, policy -3.2 / -2.8, bcf -4.7 / -4.4 (seeds 0 / 1); with lr = 1e-12 the policy gets -21.
+    # Measured at the defaults: prior -14.5, policy -4.9 / -5.0, bcf -5.2 / -5.4 (seeds 0 / 1); lr = 1e-12: policy -21.
     assert policy > prior + 5.0, modes
     assert bcf > prior + 5.0, modes
 

@@ -40,9 +40,8 @@ optim:
   alpha_init: 1.0
   target_entropy: -7.0     # of each member's tanh-Gaussian; null: -|A| (SAC's heuristic). -7 is the original code's
                            # value on nav (members certain enough to take over from the prior) and -|A| on panda
-  bc_weight: 0.4           # behaviour term of each member's actor toward the executed action, TD3+BC's form and
-                           # weight (1 / 2.5); 0: the plain SAC actor loss. Without it the members climb their own
-                           # critics' extrapolation, disagree, and never take over (docs/RESULTS.md, "Making BCF learn")
+  bc_weight: ${algo.bc_weight} # behaviour term of each member's actor toward the executed action (TD3+BC's form);
+                           # algo/bcf.yaml: 0.4 (docs/RESULTS.md, "Making BCF learn"); the baselines: 0, their published form
   n_steps: 10              # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
   warmup_frames: 1000      # frames collected before the first update
   random_frames: ${algo.random_frames}  # frames of uniform random actions first (sac: 1000, the others: 0)

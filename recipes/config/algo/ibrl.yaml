@@ -4,5 +4,6 @@
 # (src/bcf_trl/algorithms/ibrl.py).
 name: ibrl
 members: 1
+bc_weight: 0.0               # optim.bc_weight: the published algorithm has none; set algo.bc_weight to add it
 random_frames: 0
 eval_modes: [policy, prior]  # policy: the argmax-Q proposal between the prior's action and the actor's mean

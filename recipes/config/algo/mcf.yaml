@@ -3,6 +3,7 @@
 # 1 - alpha (policy) (src/bcf_trl/algorithms/mcf.py).
 name: mcf
 members: 1
+bc_weight: 0.0               # optim.bc_weight: the published algorithm has none; set algo.bc_weight to add it
 random_frames: 0
 eval_modes: [policy, prior]  # policy: the fused Gaussian's mean at the current (final) alpha
 schedule: exponential        # exponential: alpha = floor ** (frames / decay_frames); or inverse_sigmoid

@@ -3,6 +3,7 @@
 # (src/bcf_trl/algorithms/residual.py).
 name: residual
 members: 1
+bc_weight: 0.0               # optim.bc_weight: the published algorithm has none; set algo.bc_weight to add it
 random_frames: 0
 eval_modes: [policy, prior]  # policy: prior + mean residual
 # The actor's last layer starts near zero (weights x 1e-3, loc bias 0), so the
