@@ -55,7 +55,7 @@ buffer:
   memmap: false            # LazyMemmapStorage in the run folder instead of RAM
 
 collector:
-  total_frames: 9000       # the README's short run (about 7 minutes at UTD 1); results use 40000 (docs/RESULTS.md)
+  total_frames: 9000       # the README's short run (9 minutes of CPU at UTD 1); results use 40000 (docs/RESULTS.md)
   frames_per_batch: 100
   env_batch: 1             # worlds stepped per collector call
   workers: 1               # > 1: MultiSyncCollector
