@@ -5,6 +5,7 @@ Nothing is clamped or corrected: a value out of its range is an error.
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -39,6 +40,8 @@ def _number(cfg, field: str, low: float, high: float = float("inf"), low_open: b
     value = _get(cfg, field)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ConfigError(f"{field}: must be a number, got {value!r}")
+    if not math.isfinite(value):  # nan passes every comparison below; inf is never a usable setting
+        raise ConfigError(f"{field}: must be finite, got {value!r}")
     too_low = value <= low if low_open else value < low
     too_high = value >= high if high_open else value > high
     if too_low or too_high:
