@@ -42,6 +42,9 @@ def test_compare_writes_the_learning_curves_and_the_summary_table(tmp_path):
             with (folder / "metrics.csv").open() as f:
                 collisions.append(sum(float(r["train/collisions"]) for r in csv.DictReader(f) if r.get("train/collisions")))
         assert np.isclose(rows[algo]["training_failures_mean"], np.mean(collisions))
+        assert np.isclose(rows[algo]["training_failures_per_10k_frames"], np.mean(collisions) / 1000 * 1e4)
+        prior_spl = np.mean([json.loads((f / "eval.json").read_text())["modes"]["prior"]["spl"] for f in folders])
+        assert np.isclose(rows[algo]["spl_gain_over_prior"], np.mean([s["spl"] for s in finals]) - prior_spl)
         # Frames to the prior's level: the first evaluation where the seeds' mean success reaches it.
         curves = []
         for folder in folders:
@@ -51,6 +54,12 @@ def test_compare_writes_the_learning_curves_and_the_summary_table(tmp_path):
         assert frames == [500.0, 1000.0]
         reached = [x for x in frames if np.mean([c[x] for c in curves]) >= rows["prior"]["success_mean"]]
         assert rows[algo]["frames_to_prior_level"] == (int(reached[0]) if reached else None)
+        spl = []
+        for folder in folders:
+            with (folder / "metrics.csv").open() as f:
+                spl.append({float(r["frames"]): float(r[f"eval/{mode}/spl"]) for r in csv.DictReader(f) if r.get(f"eval/{mode}/spl")})
+        reached = [x for x in frames if np.mean([c[x] for c in spl]) >= rows["prior"]["spl_mean"]]
+        assert rows[algo]["frames_to_prior_spl"] == (int(reached[0]) if reached else None)
 
     # Finished runs are not repeated: a second call only re-plots.
     again = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=300)

@@ -74,9 +74,20 @@ def prior_level(runs: Sequence[dict[str, Any]], metric: str) -> float:
     return float(np.mean(values)) if values else math.nan
 
 
+def frames_to_level(runs: Sequence[dict[str, Any]], metric: str, level: float) -> int | None:
+    """The first evaluation frame at which the seeds' mean ``metric`` of the deployed mode reaches ``level``
+    (None if it never does, or if the level is unknown)."""
+    frames, values = _seed_curves(runs, metric)
+    if not values.size or not math.isfinite(level):
+        return None
+    reached = [x for x, v in zip(frames, values.mean(0)) if v >= level]
+    return int(reached[0]) if reached else None
+
+
 def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per algorithm: final score (mean and std over seeds), gain over the prior,
-    frames to reach the prior's success rate, training failures and frames/s."""
+    frames to reach the prior's success rate and quality, training failures (total and per 10k frames)
+    and frames/s."""
     env = runs[0]["env"]
     quality = QUALITY[env]
     prior_success, prior_quality = prior_level(runs, "success_rate"), prior_level(runs, quality)
@@ -86,10 +97,8 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         final = [r["eval"]["modes"][r["deployed"]] for r in group]
         success = np.array([f["success_rate"] for f in final], dtype=float)
         score = np.array([np.nan if f.get(quality) is None else f[quality] for f in final], dtype=float)
-        frames, values = _seed_curves(group, "success_rate")
-        mean_curve = values.mean(0) if values.size else values
-        reached = [x for x, v in zip(frames, mean_curve) if v >= prior_success]
-        failures = [sum(np.nansum([row.get(k, np.nan) for row in r["rows"]]) for k in FAILURES[env]) for r in group]
+        failures = np.array([sum(np.nansum([row.get(k, np.nan) for row in r["rows"]]) for k in FAILURES[env]) for r in group])
+        trained = np.array([float(r["eval"]["frames"]) for r in group])
         fps = [next((row["time/frames_per_s"] for row in reversed(r["rows"]) if not math.isnan(row.get("time/frames_per_s", math.nan))), math.nan) for r in group]
         rows.append({
             "algo": algo,
@@ -101,8 +110,12 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             f"{quality}_mean": float(np.nanmean(score)) if np.isfinite(score).any() else None,
             f"{quality}_std": float(np.nanstd(score)) if np.isfinite(score).any() else None,
             "success_gain_over_prior": float(success.mean() - prior_success),
-            "frames_to_prior_level": int(reached[0]) if reached else None,
+            f"{quality}_gain_over_prior": float(np.nanmean(score) - prior_quality) if np.isfinite(score).any() else None,
+            "frames_to_prior_level": frames_to_level(group, "success_rate", prior_success),
+            f"frames_to_prior_{quality}": frames_to_level(group, quality, prior_quality),
             "training_failures_mean": float(np.mean(failures)),
+            "training_failures_std": float(np.std(failures)),
+            "training_failures_per_10k_frames": float(np.mean(failures / trained * 1e4)),
             "frames_per_s_mean": float(np.nanmean(fps)) if np.isfinite(fps).any() else None,
         })
     rows.append({"algo": "prior", "mode": "prior", "success_mean": prior_success, f"{quality}_mean": prior_quality})

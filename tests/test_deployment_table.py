@@ -1,0 +1,86 @@
+"""Deployment tables: per-seed evaluations aggregated to mean and std over seeds, by condition set and mode."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from bcf_trl.deployment_table import aggregate, condition_overrides, read_cells, write_tables
+from bcf_trl.exceptions import ConfigError
+from test_recipes import REPO, last_json
+
+sys.path.insert(0, str(REPO / "recipes"))
+import deploy_table  # noqa: E402  (the recipe, called in-process: a subprocess pays torch's import again)
+
+
+def _recipe(capsys, *argv):
+    """Runs the recipe; returns (exit code, stdout, stderr)."""
+    try:
+        deploy_table.main(list(argv))
+        code = 0
+    except SystemExit as exit_:
+        code = exit_.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _write(root, parts, modes, env="nav", episodes=4):
+    folder = root.joinpath(*parts)
+    folder.mkdir(parents=True)
+    (folder / "eval.json").write_text(json.dumps({"env": env, "episodes": episodes, "modes": modes}))
+
+
+def _nav(spl, success, steps=100.0):
+    return {"spl": spl, "success_rate": success, "collision_rate": 1 - success, "steps_mean": steps, "steps_std": 5.0}
+
+
+def test_rows_are_the_mean_and_std_over_seeds(tmp_path):
+    spl = {0: (0.5, 0.9), 1: (0.7, 0.8), 2: (0.6, 0.95)}  # (policy, bcf) per seed
+    for seed, (policy, bcf) in spl.items():
+        _write(tmp_path, ["bcf", f"seed{seed}", "unseen"], {"policy": _nav(policy, 0.5), "bcf": _nav(bcf, 1.0)})
+        _write(tmp_path, ["sac", f"seed{seed}", "unseen"], {"policy": _nav(0.1 * seed, 0.25 * seed)})
+    _write(tmp_path, ["prior", "unseen"], {"prior": _nav(0.3, 0.75)})
+    _write(tmp_path, ["prior", "train"], {"prior": _nav(0.8, 1.0)})
+    rows = {(r["set"], r["algo"], r["mode"]): r for r in aggregate(read_cells(tmp_path))}
+    assert set(rows) == {("unseen", "bcf", "policy"), ("unseen", "bcf", "bcf"), ("unseen", "sac", "policy"), ("unseen", "prior", "prior"), ("train", "prior", "prior")}
+    bcf = rows[("unseen", "bcf", "bcf")]
+    assert bcf["seeds"] == 3 and np.isclose(bcf["spl_mean"], np.mean([0.9, 0.8, 0.95])) and np.isclose(bcf["spl_std"], np.std([0.9, 0.8, 0.95]))
+    sac = rows[("unseen", "sac", "policy")]
+    assert np.isclose(sac["success_rate_mean"], 0.25) and np.isclose(sac["collision_rate_std"], np.std([1.0, 0.75, 0.5]))
+    assert rows[("train", "prior", "prior")]["seeds"] == 1 and rows[("train", "prior", "prior")]["spl_std"] == 0.0
+    # The prior leads each set's table.
+    written = write_tables(tmp_path)
+    table = written["table"].read_text()
+    assert table.index("| prior | 1 | 0.300") < table.index("| bcf (bcf) | 3 | 0.883 ± 0.062")
+
+
+def test_a_missing_metric_is_a_dash_not_a_zero(tmp_path):
+    _write(tmp_path, ["sac", "seed0", "train"], {"policy": {**_nav(0.0, 0.0), "steps_mean": None, "steps_std": None}})
+    (row,) = aggregate(read_cells(tmp_path))
+    assert row["steps_mean_mean"] is None and row["spl_mean"] == 0.0
+
+
+def test_unknown_condition_sets_are_one_line_errors(capsys):
+    assert condition_overrides("nav", "unseen") == ["env.arena_file=[corridors,forest,office]"]
+    with pytest.raises(ConfigError, match="unknown condition set 'forest'"):
+        condition_overrides("nav", "forest")
+    code, _, err = _recipe(capsys, "--env", "nav", "--runs", "x", "--algos", "bcf", "--sets", "mars", "--out", "y")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "mars" in err
+
+
+def test_the_prior_on_the_unseen_arenas(tmp_path, capsys):
+    """The recipe evaluates on the condition set's arenas: the unseen set's episodes differ from the training set's."""
+    argv = ["--env", "nav", "--runs", str(tmp_path), "--episodes", "2", "--out", str(tmp_path / "out")]
+    # A missing run folder fails before anything is evaluated.
+    code, _, err = _recipe(capsys, *argv, "--algos", "bcf")
+    assert code == 2 and "no policy.pt or checkpoint.pt" in err and not (tmp_path / "out").exists()
+    code, out, err = _recipe(capsys, *argv)
+    assert code == 0, err[-2000:]
+    rows = {r["set"]: r for r in last_json(out)}
+    train = json.loads((tmp_path / "out" / "prior" / "train" / "eval.json").read_text())["modes"]["prior"]
+    unseen = json.loads((tmp_path / "out" / "prior" / "unseen" / "eval.json").read_text())["modes"]["prior"]
+    assert train["episodes"] == unseen["episodes"] == 2 and train["spl"] != unseen["spl"]
+    assert np.isclose(rows["unseen"]["spl_mean"], unseen["spl"]) and rows["unseen"]["seeds"] == 1
