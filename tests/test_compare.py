@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from test_baselines import FAST
 from test_recipes import REPO, last_json
@@ -64,3 +65,17 @@ def test_compare_writes_the_learning_curves_and_the_summary_table(tmp_path):
     # Finished runs are not repeated: a second call only re-plots.
     again = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=300)
     assert again.returncode == 0 and "bcf_sac.py" not in again.stdout
+
+
+def test_the_shipped_seed_is_the_best_training_time_evaluation():
+    from bcf_trl.compare import shipped_run
+
+    def run(seed, spl, success, algo="bcf"):
+        return {"algo": algo, "seed": seed, "env": "nav", "deployed": "bcf", "eval": {"modes": {"bcf": {"spl": spl, "success_rate": success}, "policy": {"spl": 1.0, "success_rate": 1.0}}}}
+
+    # The deployed mode's SPL decides (not the policy's), then success, then the lower seed.
+    assert shipped_run([run(0, 0.80, 1.0), run(1, 0.85, 0.9), run(2, 0.84, 1.0)])["seed"] == 1
+    assert shipped_run([run(0, 0.85, 0.9), run(1, 0.85, 1.0)])["seed"] == 1
+    assert shipped_run([run(2, 0.85, 1.0), run(1, 0.85, 1.0)])["seed"] == 1
+    with pytest.raises(ValueError, match="one algorithm"):
+        shipped_run([run(0, 0.8, 1.0), run(1, 0.8, 1.0, algo="sac")])

@@ -84,6 +84,27 @@ def frames_to_level(runs: Sequence[dict[str, Any]], metric: str, level: float) -
     return int(reached[0]) if reached else None
 
 
+def shipped_run(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The run of one algorithm to ship: the best final *training-time* evaluation of its deployed mode.
+
+    Ranked by the task's quality metric (SPL on nav, manipulability on the Panda), then success, then
+    the lower seed; the deployment tables, which are measured on other episodes, play no part.
+
+    Raises:
+        ValueError: no runs, or runs of several algorithms.
+    """
+    if not runs or len({r["algo"] for r in runs}) != 1:
+        raise ValueError(f"shipped_run: expects the runs of one algorithm, got {sorted({r['algo'] for r in runs})}")
+    quality = QUALITY[runs[0]["env"]]
+
+    def rank(run: dict[str, Any]) -> tuple[float, float, int]:
+        final = run["eval"]["modes"][run["deployed"]]
+        score = final.get(quality)
+        return (-math.inf if score is None else float(score), float(final["success_rate"]), -int(run["seed"]))
+
+    return max(runs, key=rank)
+
+
 def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per algorithm: final score (mean and std over seeds), gain over the prior,
     frames to reach the prior's success rate and quality, training failures (total and per 10k frames)
