@@ -48,3 +48,16 @@ def test_daqp_is_the_rrmc_priors_default_qp_backend():
 
     assert "daqp" in declared() and "daqp" in qpsolvers.available_solvers
     assert inspect.signature(RRMCController.__init__).parameters["solver"].default == "daqp"
+
+
+def test_every_package_folder_is_installed():
+    """A non-editable ``pip install .`` ships only the packages pyproject lists: a missing one breaks imports."""
+    tomllib = pytest.importorskip("tomllib")
+    setuptools = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = set()
+    for name, folder in setuptools["package-dir"].items():
+        root = REPO / folder
+        for init in root.rglob("__init__.py"):
+            relative = init.parent.relative_to(root).parts
+            found.add(".".join([name, *relative]))
+    assert found <= set(setuptools["packages"]), f"not in [tool.setuptools] packages: {sorted(found - set(setuptools['packages']))}"
