@@ -29,7 +29,7 @@ def main() -> None:
 
     shipped = {}
     for algo in args.algos:
-        runs = [r for r in find_runs(args.runs / algo) if r["algo"] == algo]
+        runs = [r for r in find_runs(args.runs) if r["algo"] == algo]
         if not runs:
             fail(f"--algos: no finished run of {algo!r} under {str(args.runs / algo)!r}")
         run = shipped_run(runs)

@@ -47,8 +47,11 @@ def load_run(run_dir: Path) -> dict[str, Any]:
 
 
 def find_runs(root: str | Path) -> list[dict[str, Any]]:
-    """Every finished run folder (one with ``eval.json``) under ``root``."""
-    return [load_run(p.parent) for p in sorted(Path(root).rglob("eval.json")) if (p.parent / "metrics.csv").is_file()]
+    """Every finished run folder ``root/<algo>/seed<k>/`` (one with ``eval.json`` and ``metrics.csv``).
+
+    Only that layout (recipes/compare.py's) is read, so that other folders beside the runs (deployment
+    evaluations, studies of one algorithm) do not enter the comparison."""
+    return [load_run(p.parent) for p in sorted(Path(root).glob("*/seed*/eval.json")) if (p.parent / "metrics.csv").is_file()]
 
 
 def curve(run: dict[str, Any], mode: str, metric: str) -> tuple[np.ndarray, np.ndarray]:
