@@ -13,7 +13,7 @@ from tensordict import TensorDict
 from bcf_trl.envs import make_env
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.priors import ControlPrior, make_controller
-from bcf_trl.priors.navigation import APFController, PController, RandomController
+from bcf_trl.priors.navigation import APFController, ClassicAPFController, PController, RandomController
 
 BEAMS = 60
 
@@ -36,7 +36,7 @@ def random_sensors(*batch: int, seed: int = 0) -> TensorDict:
     return sensors(laser, goal, torch.rand(*batch, 2, generator=g) * 2 - 1)
 
 
-@pytest.mark.parametrize("controller", [apf(), PController()])
+@pytest.mark.parametrize("controller", [apf(), PController(), ClassicAPFController(torch.linspace(-math.pi / 2, math.pi / 2, BEAMS))])
 def test_batched_over_any_leading_dims_without_cross_talk(controller) -> None:
     td = random_sensors(32, 3)
     batched = controller(td)
@@ -156,3 +156,94 @@ def test_apf_solves_the_training_arenas() -> None:
     assert metrics["collision"].mean() == 0.0
     assert metrics["success"].mean() >= 0.9
     assert metrics["spl"].mean() < 0.95  # reactive: it gets there on detours, the gap a learner can close
+
+
+# ------------------------------------------------- the textbook potential field (prior=apf_classic)
+
+ODD_BEAMS = 61  # beam 30 points straight ahead
+
+
+def classic(**gains: float) -> ClassicAPFController:
+    return ClassicAPFController(torch.linspace(-math.pi / 2, math.pi / 2, ODD_BEAMS, dtype=torch.float64), **gains)
+
+
+def one_hit(beam: int, distance: float) -> torch.Tensor:
+    laser = torch.full((1, ODD_BEAMS), 1.5, dtype=torch.float64)  # 1.5 m: the laser's maximum, no hit
+    laser[0, beam] = distance
+    return laser
+
+
+def test_classic_apf_free_space_follows_the_attraction() -> None:
+    controller = classic()  # zeta 1, d* 1 m: a pull of min(D, 1) toward the goal
+    laser = torch.full((4, ODD_BEAMS), 1.5)
+    goal = torch.tensor([[5.0, 0.0], [5.0, 0.3], [5.0, -0.3], [0.4, 0.0]])
+    attraction, repulsion = controller.force(sensors(laser, goal))
+    assert torch.equal(repulsion, torch.zeros(4, 2))
+    expected = torch.tensor([[1.0, 0.0], [math.cos(0.3), math.sin(0.3)], [math.cos(0.3), -math.sin(0.3)], [0.4, 0.0]])
+    torch.testing.assert_close(attraction, expected)
+    # Heading error of the force -> angular (gain 1.5), forward component -> linear (gain 1).
+    torch.testing.assert_close(
+        controller(sensors(laser, goal)),
+        torch.tensor([[1.0, 0.0], [math.cos(0.3), 0.45], [math.cos(0.3), -0.45], [0.4, 0.0]]),
+    )
+
+
+def test_classic_apf_repulsion_of_one_beam_has_khatibs_magnitude() -> None:
+    eta, d0, radius = 0.02, 1.0, 0.3
+    controller = classic(repulsive_gain=eta, influence=d0, robot_radius=radius)
+    goal = torch.tensor([[5.0, 0.0]], dtype=torch.float64)
+    d = 0.5  # clearance of a hit at 0.8 m from the centre
+    magnitude = eta * (1 / d - 1 / d0) / d**2  # -d/dd of 0.5 eta (1/d - 1/d0)^2
+    _, ahead = controller.force(sensors(one_hit(30, radius + d), goal))
+    torch.testing.assert_close(ahead, torch.tensor([[-magnitude, 0.0]], dtype=torch.float64))
+    # A hit on the left (beam 45 at +45 degrees) pushes right and back, the same magnitude.
+    _, left = controller.force(sensors(one_hit(45, radius + d), goal))
+    torch.testing.assert_close(left, -magnitude * torch.tensor([[math.cos(math.pi / 4), math.sin(math.pi / 4)]], dtype=torch.float64))
+    # Beyond the influence, and at the laser's maximum range (nothing seen), no repulsion.
+    _, outside = controller.force(sensors(one_hit(30, radius + d0 + 0.05), goal))
+    _, unseen = classic(influence=5.0).force(sensors(one_hit(30, 1.5), goal))
+    assert torch.equal(outside, torch.zeros(1, 2, dtype=torch.float64)) and torch.equal(unseen, outside)
+
+
+def test_classic_apf_stalls_where_attraction_and_repulsion_cancel() -> None:
+    # eta = 0.25: one hit at 0.5 m clearance pushes with 0.25 (1/0.5 - 1) / 0.25 = 1, the far goal pulls with 1.
+    controller = classic(repulsive_gain=0.25)
+    td = sensors(one_hit(30, 0.8), torch.tensor([[5.0, 0.0]], dtype=torch.float64))
+    attraction, repulsion = controller.force(td)
+    torch.testing.assert_close(attraction + repulsion, torch.zeros(1, 2, dtype=torch.float64), rtol=0, atol=1e-12)
+    assert controller(td)[0, 0] == 0.0  # the local minimum: no forward motion (the heading of a zero force is arbitrary)
+
+
+def test_classic_apf_is_finite_and_in_bounds_at_degenerate_readings() -> None:
+    controller = ClassicAPFController(torch.linspace(-math.pi / 2, math.pi / 2, BEAMS))
+    laser = torch.stack([torch.zeros(BEAMS), torch.zeros(BEAMS), torch.full((BEAMS,), 1.5), torch.full((BEAMS,), 0.3)])
+    goal = torch.tensor([[0.0, 0.0], [5.0, math.pi], [0.0, -math.pi], [float("inf"), 1.0]])
+    action = controller(sensors(laser, goal))
+    assert torch.isfinite(action).all() and (action.abs() <= 1).all()
+    assert torch.equal(action[2], torch.zeros(2))  # at the goal in free space: no force, no motion
+    nan = controller(sensors(torch.full((1, BEAMS), float("nan")), torch.tensor([[5.0, 0.0]])))
+    assert torch.isnan(nan).any()  # a broken sensor stays visible (ControlPrior flags it)
+
+
+def test_classic_apf_reaches_the_goal_in_free_space_and_stalls_before_a_wall(tmp_path: Path) -> None:
+    free = tmp_path / "free.yaml"
+    free.write_text(
+        yaml.safe_dump(
+            {"name": "free", "size": [12.0, 6.0], "obstacles": [],
+             "start_region": [[-3.2, -0.2], [-2.8, 0.2]], "goal_region": [[2.8, -0.2], [3.2, 0.2]], "swap": False}
+        )
+    )  # fmt: skip
+    for arena, steps in ((str(free), 200), (box_arena(tmp_path), 300)):
+        env = make_env("nav", arena_file=arena, batch_size=[2], max_episode_steps=steps)
+        env.set_seed(0)
+        controller = make_controller("apf_classic", env)
+        with torch.no_grad():
+            rollout = env.rollout(steps, lambda td: td.set("action", controller(td)), break_when_any_done=False)
+        metrics = env.episode_metrics(rollout)
+        assert metrics["collision"].tolist() == [0.0, 0.0]
+        if arena == str(free):
+            assert metrics["success"].tolist() == [1.0, 1.0] and (metrics["spl"] > 0.95).all()
+        else:  # the box between start and goal is a local minimum: the robot stops short of it, turning
+            assert metrics["success"].tolist() == [0.0, 0.0]
+            x = rollout["next", "pose"][:, -50:, 0]
+            assert (x < -0.6).all() and (x.max(-1).values - x.min(-1).values < 0.1).all()

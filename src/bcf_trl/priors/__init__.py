@@ -12,7 +12,7 @@ from bcf_trl.exceptions import ConfigError
 from bcf_trl.priors.base import Controller, ControlPrior, split_controller_output
 
 # Prior name -> the env it drives.
-PRIOR_NAMES = {"apf": "nav", "p": "nav", "random": "nav", "rrmc": "panda", "mmc": "panda"}
+PRIOR_NAMES = {"apf": "nav", "apf_classic": "nav", "p": "nav", "random": "nav", "rrmc": "panda", "mmc": "panda"}
 _REGISTERED: dict[str, Callable[..., Controller]] = {}
 
 
@@ -28,7 +28,7 @@ def make_controller(name: str, env: EnvBase, **options: Any) -> Controller:
     """Builds the controller ``name`` for ``env``.
 
     Args:
-        name: one of ``apf``, ``p``, ``random`` (navigation) or ``rrmc``, ``mmc`` (Panda).
+        name: one of ``apf``, ``apf_classic``, ``p``, ``random`` (navigation) or ``rrmc``, ``mmc`` (Panda).
         env: the environment the controller will drive; it supplies the task's
             constants (velocity limits, laser geometry, robot model).
         **options: the controller's own keyword options (gains, ranges).

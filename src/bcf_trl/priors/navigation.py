@@ -1,4 +1,4 @@
-"""Navigation controllers: artificial potential fields, a P-controller, random.
+"""Navigation controllers: artificial potential fields (with escape rules, and the textbook one), a P-controller, random.
 
 Each reads sensor entries only (``("sensors", "laser")`` ranges in metres over
 180 degrees, ``("sensors", "goal_polar")`` = (distance m, bearing rad)) and
@@ -233,6 +233,118 @@ class APFController:
         return torch.cat([linear, angular], dim=-1)  # NaN from NaN sensors stays visible (ControlPrior flags it)
 
 
+class ClassicAPFController:
+    """The textbook artificial potential field (Khatib 1986): attraction plus repulsion, nothing else.
+
+    The robot is a point in its configuration space, obstacles dilated by the
+    robot radius, so each laser hit at range r is an obstacle point at
+    clearance ``d = r - robot_radius`` (floored at ``min_clearance``; a beam at
+    the laser's maximum range saw nothing). The potential is the sum of
+
+    - attraction, quadratic within ``attractive_radius`` d* of the goal and
+      conic beyond it (Choset et al., *Principles of Robot Motion*, 4.1):
+      ``0.5 * zeta * D**2`` for D <= d*, ``d* * zeta * D - 0.5 * zeta * d***2`` beyond,
+      with D the goal distance; its negative gradient points at the goal with
+      magnitude ``zeta * min(D, d*)``;
+    - repulsion of every beam hit within ``influence`` d0:
+      ``0.5 * eta * (1/d - 1/d0)**2``, whose negative gradient pushes away from
+      the hit point with magnitude ``eta * (1/d - 1/d0) / d**2``. The hits are
+      summed: each beam is one obstacle point.
+
+    The resultant force F (robot frame: x ahead, y left) is followed the usual
+    way for a unicycle: angular command ``heading_gain * atan2(F_y, F_x)``,
+    linear command ``linear_gain * max(F_x, 0)`` (gradient descent along the
+    heading: the robot only turns while the force points behind it, and slows
+    where the force fades, near the goal and in local minima), both clipped to
+    [-1, 1]. There is no vortex, wall following, hysteresis or escape rule, so
+    the robot oscillates in narrow passages and stalls where attraction and
+    repulsion cancel, in front of obstacles between it and the goal.
+
+    Args:
+        beam_angles: [B] beam angles in the robot frame (radians).
+        robot_radius: robot disc radius in metres.
+        laser_range: maximum laser range in metres; a reading at it is no hit.
+        attractive_gain: zeta, attraction per metre of goal distance.
+        attractive_radius: d*, goal distance (m) beyond which the attraction stops growing.
+        repulsive_gain: eta, repulsion gain of each beam's hit (m^3 per unit force).
+        influence: d0, clearance (m) beyond which a hit does not repel.
+        min_clearance: floor of the clearance (m), which keeps a hit at zero range finite.
+        heading_gain: angular command per radian of heading error of the force.
+        linear_gain: linear command per unit of the force's forward component.
+    """
+
+    action_dim = 2
+
+    def __init__(
+        self,
+        beam_angles: torch.Tensor,
+        robot_radius: float = 0.3,
+        laser_range: float = 1.5,
+        attractive_gain: float = 1.0,
+        attractive_radius: float = 1.0,
+        repulsive_gain: float = 0.02,
+        influence: float = 1.0,
+        min_clearance: float = 0.01,
+        heading_gain: float = 1.5,
+        linear_gain: float = 1.0,
+    ) -> None:
+        angles = torch.as_tensor(beam_angles, dtype=torch.float32).reshape(-1)
+        if angles.numel() < 1:
+            raise ConfigError("beam_angles: the potential field needs at least 1 laser beam")
+        self.in_keys = [LASER_KEY, GOAL_KEY]
+        self.noise_keys = [LASER_KEY]
+        self.robot_radius = _gain("robot_radius", robot_radius)
+        self.laser_range = _gain("laser_range", laser_range)
+        self.attractive_gain = _gain("attractive_gain", attractive_gain)
+        self.attractive_radius = _gain("attractive_radius", attractive_radius)
+        self.repulsive_gain = _gain("repulsive_gain", repulsive_gain, allow_zero=True)
+        self.influence = _gain("influence", influence)
+        self.min_clearance = _gain("min_clearance", min_clearance)
+        self.heading_gain = _gain("heading_gain", heading_gain)
+        self.linear_gain = _gain("linear_gain", linear_gain)
+        # Row i: the unit vector from beam i's hit back to the robot (the direction it pushes).
+        self._away = -torch.stack([torch.cos(angles), torch.sin(angles)], -1)
+
+    @classmethod
+    def from_env(cls, env: Any, **options: Any) -> ClassicAPFController:
+        """Builds the controller from the env's laser geometry and robot radius.
+
+        Args:
+            env: a :class:`~bcf_trl.envs.navigation.NavigationEnv`.
+            **options: the gains of :class:`ClassicAPFController`.
+        """
+        return cls(
+            torch.as_tensor(env.beam_angles), robot_radius=env.robot_radius, laser_range=env.laser_range, **options
+        )
+
+    def force(self, sensors: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The attractive and repulsive forces in the robot frame.
+
+        Args:
+            sensors: a tensordict with ``("sensors", "laser")`` [*, B] and ``("sensors", "goal_polar")`` [*, 2].
+
+        Returns:
+            ``(attraction, repulsion)``, each [*, 2] (x ahead, y left).
+        """
+        laser, goal = sensors.get(LASER_KEY), sensors.get(GOAL_KEY)
+        distance, bearing = goal[..., :1], goal[..., 1:]
+        pull = self.attractive_gain * distance.clamp_max(self.attractive_radius)
+        attraction = pull * torch.cat([torch.cos(bearing), torch.sin(bearing)], -1)
+        clearance = (laser - self.robot_radius).clamp_min(self.min_clearance)
+        excess = (clearance.reciprocal() - 1.0 / self.influence).clamp_min(0.0)  # 1/d - 1/d0 within the influence
+        push = (self.repulsive_gain * excess / clearance.square()).masked_fill(laser >= self.laser_range, 0.0)
+        repulsion = push @ self._away.to(laser)
+        return attraction, repulsion
+
+    def __call__(self, sensors: TensorDictBase) -> torch.Tensor:
+        attraction, repulsion = self.force(sensors)
+        force = attraction + repulsion
+        heading = torch.atan2(force[..., 1:], force[..., :1])  # 0 for a zero force (at the goal)
+        angular = (self.heading_gain * heading).clamp(-1.0, 1.0)
+        linear = (self.linear_gain * force[..., :1]).clamp(0.0, 1.0)
+        return torch.cat([linear, angular], dim=-1)  # NaN from NaN sensors stays visible (ControlPrior flags it)
+
+
 class PController:
     """Proportional control on the goal's polar coordinates, blind to obstacles.
 
@@ -302,6 +414,6 @@ class RandomController:
         return (2.0 * sample - 1.0).to(goal)
 
 
-CONTROLLERS = {"apf": APFController, "p": PController, "random": RandomController}
+CONTROLLERS = {"apf": APFController, "apf_classic": ClassicAPFController, "p": PController, "random": RandomController}
 
-__all__ = ["CONTROLLERS", "APFController", "PController", "RandomController"]
+__all__ = ["CONTROLLERS", "APFController", "ClassicAPFController", "PController", "RandomController"]
