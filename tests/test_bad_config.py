@@ -83,6 +83,12 @@ BAD_TRAINING = [
     (["env.arena_file={dir}/malformed.yaml"], "env.arena_file", "malformed arena YAML"),
     (["env.arena_file={dir}/triangle.yaml"], "obstacles[0].type", "unknown obstacle type"),
     (["env.arena_file={dir}/overlap.yaml"], "start_region", "start region overlaps the goal region"),
+    (["env.switch_arena_at_frames=3000"], "env.switch_arena_file", "arena switch without the arenas"),
+    (["env.switch_arena_file=office"], "env.switch_arena_at_frames", "arena switch without the frame"),
+    (["env.switch_arena_at_frames=0", "env.switch_arena_file=office"], "env.switch_arena_at_frames", "range"),
+    (["env.switch_arena_at_frames=3000", "env.switch_arena_file=mars"], "env.switch_arena_file", "unknown arena"),
+    (["env.switch_arena_at_frames=3000", "env.switch_arena_file=office", "collector.workers=2"], "env.switch_arena_at_frames", "arena switch with worker processes"),
+    (["env=panda", "+env.switch_arena_at_frames=3000"], "env.switch_arena_at_frames", "arena switch on env=panda"),
     (["resume=true"], "checkpoint", "resume without a checkpoint"),
 ]
 BAD_EVALUATION = [

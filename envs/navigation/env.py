@@ -37,7 +37,7 @@ from bcf_trl.envs.navigation.arena import (
 from bcf_trl.envs.navigation.astar import ShortestPaths
 from bcf_trl.envs.navigation.robot import RobotWorld
 from bcf_trl.envs.navigation.scene import build_model
-from bcf_trl.exceptions import ConfigError
+from bcf_trl.exceptions import ArenaError, ConfigError
 
 GOAL_DISTANCE_SCALE = 10.0  # metres; keeps the observation's distance near [0, 1]
 
@@ -73,6 +73,13 @@ class NavigationEnv(EnvBase):
             measured clearance before the clearance is measured again; it bounds
             how deep a collision can be before it is detected.
         grid_resolution: cell size in metres of the A* grid used by the metrics.
+        switch_arena_at_frames: the training frame at which the
+            :class:`~bcf_trl.training.Trainer` replaces the arenas by
+            ``switch_arena_file`` (:meth:`set_arenas`); ``None`` never. The env
+            counts no frames itself: it checks and keeps the two options, so that
+            every tool that builds the env from a run's ``env`` section accepts them.
+        switch_arena_file: the arenas after the switch, as ``arena_file``;
+            given exactly when ``switch_arena_at_frames`` is.
     """
 
     env_name = "nav"
@@ -96,6 +103,8 @@ class NavigationEnv(EnvBase):
         laser_height: float = 0.15,
         max_substep_travel: float = 0.008,
         grid_resolution: float = 0.1,
+        switch_arena_at_frames: int | None = None,
+        switch_arena_file: str | Sequence[str] | None = None,
     ) -> None:
         batch_size = torch.Size(batch_size)
         super().__init__(device=device, batch_size=batch_size)
@@ -117,11 +126,16 @@ class NavigationEnv(EnvBase):
         travel = float(_positive("max_substep_travel", max_substep_travel))
         self.grid_resolution = float(_positive("grid_resolution", grid_resolution))
 
-        names = list(TRAINING_ARENAS) if arena_file is None else arena_file
-        names = [names] if isinstance(names, str) else names
-        if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
-            raise ConfigError(f"arena_file: expected a path, a shipped arena name or a list of them, got {arena_file!r}")
-        self.arenas: list[Arena] = [load_arena(n, robot_radius=self.robot_radius) for n in names]
+        self.arenas: list[Arena] = self._load_arenas(arena_file)
+        if switch_arena_at_frames is not None:
+            _positive("switch_arena_at_frames", switch_arena_at_frames, integer=True)
+            if switch_arena_file is None:
+                raise ConfigError(f"switch_arena_file: needed with switch_arena_at_frames={switch_arena_at_frames} (the arenas to switch to)")
+            self._load_arenas(switch_arena_file, field="switch_arena_file")  # a bad file fails now, not mid-run
+        elif switch_arena_file is not None:
+            raise ConfigError(f"switch_arena_at_frames: needed with switch_arena_file={switch_arena_file!r} (the frame to switch at)")
+        self.switch_arena_at_frames = switch_arena_at_frames
+        self.switch_arena_file = switch_arena_file
 
         self.collision_tolerance = travel
         # One clearance query per control step in free space: sense at least one step's travel ahead.
@@ -143,6 +157,36 @@ class NavigationEnv(EnvBase):
         self._rng = np.random.default_rng()
         self._make_specs()
         self._alloc_state()
+
+    # ------------------------------------------------------------------ arenas
+
+    def _load_arenas(self, arena_file: str | Sequence[str] | None, field: str = "arena_file") -> list[Arena]:
+        names = list(TRAINING_ARENAS) if arena_file is None else arena_file
+        names = [names] if isinstance(names, str) else names
+        if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
+            raise ConfigError(f"{field}: expected a path, a shipped arena name or a list of them, got {arena_file!r}")
+        try:
+            return [load_arena(n, robot_radius=self.robot_radius) for n in names]
+        except ArenaError as err:
+            if field == "arena_file":
+                raise
+            message = str(err)
+            message = field + message[len("arena_file") :] if message.startswith("arena_file:") else f"{field}: {message}"
+            raise ArenaError(message) from err
+
+    def set_arenas(self, arena_file: str | Sequence[str] | None) -> None:
+        """Replaces the arenas the episodes are drawn from; each world draws from the new ones at its next reset.
+
+        Args:
+            arena_file: a path or shipped arena name, or a list of them, as the
+                constructor's ``arena_file`` (``None``: the five training arenas).
+        """
+        self.arenas = self._load_arenas(arena_file)
+
+    @property
+    def arena_names(self) -> list[str]:
+        """The names of the arenas the next episodes are drawn from."""
+        return [arena.name for arena in self.arenas]
 
     # ------------------------------------------------------------------ specs
 

@@ -139,7 +139,13 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     env_batch = _integer(cfg, "collector.env_batch", 1)
     if per_batch % env_batch:
         raise ConfigError(f"collector.frames_per_batch: must be a multiple of collector.env_batch ({env_batch}), got {per_batch}")
-    _integer(cfg, "collector.workers", 1)
+    workers = _integer(cfg, "collector.workers", 1)
+    env = _get(cfg, "env")
+    switch = [f"env.{key}" for key in ("switch_arena_at_frames", "switch_arena_file") if env.get(key) is not None]
+    if switch and env["name"] != "nav":
+        raise ConfigError(f"{switch[0]}: only env=nav has arenas to switch, not env={env['name']}")
+    if switch and workers > 1:
+        raise ConfigError(f"{switch[0]}: needs collector.workers=1 (worker processes build their own envs, which the trainer cannot switch)")
     for field in ("checkpoint_every", "eval.every_frames", "logger.every_frames"):
         every = _integer(cfg, field, 1)
         if every % per_batch:

@@ -8,6 +8,15 @@ checkpoint therefore replays exactly what the uninterrupted run does: same
 transitions, same minibatches, same parameters (on CPU). A checkpoint written
 on SIGINT / SIGTERM mid-segment resumes correctly too, but starts a new
 segment early, so it is not bit-identical to an uninterrupted run.
+
+Arena switch (``env.switch_arena_at_frames``, ``env.switch_arena_file``, nav
+only): after the first collected batch that brings the frame count to the
+switch frame or past it, the training env and the evaluation env draw their
+episodes from the new arenas (``NavigationEnv.set_arenas``), and the collector
+is reset so that every world starts its next episode there; the episodes under
+way are cut as at a segment start. The evaluation at that frame count is the
+first one on the new arenas. A resumed run whose checkpoint lies past the switch
+applies it before collecting, so it matches the uninterrupted run.
 """
 
 from __future__ import annotations
@@ -132,6 +141,7 @@ class Trainer:
         collector_cfg = cfg["collector"]
         self.train_env = make_task_env(cfg, collector_cfg["env_batch"])
         self.eval_env = make_task_env(cfg, cfg["eval"]["episodes"])
+        task_env = self.train_env  # the env itself, before the agent's transform wraps it
         self.agent: Agent = make_agent(cfg, self.train_env)
         agent = self.agent
         if agent.env_transform is not None:
@@ -151,6 +161,12 @@ class Trainer:
         self._diagnostics: dict[str, float] = {}
         if cfg.get("resume", False):
             self._restore()
+        # The env has checked the switch options (and that the arenas load).
+        self.switch_arena_at_frames: int | None = getattr(task_env, "switch_arena_at_frames", None)
+        self._switch_envs = (task_env, self.eval_env)
+        self.arenas_switched = False
+        if self._switch_due():  # resumed past the switch: collect where the uninterrupted run does
+            self._switch_arenas()
         self.metrics = MetricsCSV(self.run_dir / "metrics.csv", truncate_after=self.frames if cfg.get("resume") else None)
         self.logger = self._make_logger()
         self.collector = self._make_collector()
@@ -185,6 +201,15 @@ class Trainer:
         segment = self.frames // self.cfg["checkpoint_every"]
         self.collector.set_seed(self.seed + 1 + segment)
         self.collector.reset()
+
+    def _switch_due(self) -> bool:
+        return self.switch_arena_at_frames is not None and not self.arenas_switched and self.frames >= self.switch_arena_at_frames
+
+    def _switch_arenas(self) -> None:
+        """Training and evaluation episodes from now on are drawn from ``env.switch_arena_file``."""
+        for env in self._switch_envs:
+            env.set_arenas(env.switch_arena_file)
+        self.arenas_switched = True
 
     # ------------------------------------------------------------ checkpoints
     def _checkpoint(self) -> None:
@@ -271,6 +296,8 @@ class Trainer:
             "train/reward_per_step": d.get("reward", 0.0) / frames,
             "train/episodes": d.get("episodes", 0),
         })
+        if self.switch_arena_at_frames is not None:
+            row["train/arena_switched"] = int(self.arenas_switched)  # 1 from the switch frame on
         for flag, name in (("prior_invalid", "prior_invalid"), ("safe_stop", "safe_stops"), ("collisions", "collisions"), ("joint_limits", "joint_limits")):
             if flag in d:
                 row["train/" + name] = d[flag]
@@ -328,6 +355,9 @@ class Trainer:
                 self.frames += flat.numel()
                 bar.update(flat.numel())
                 self._record_batch(flat)
+                if self._switch_due():
+                    self._switch_arenas()
+                    self.collector.reset()  # every world's next episode is in the new arenas
                 losses: dict[str, float] = {}
                 if self.frames >= warmup and len(self.buffer) >= cfg["optim"]["batch_size"]:
                     update_credit += utd * flat.numel()
