@@ -7,7 +7,8 @@ sigma_model: 0.05     # m, laser noise the Monte-Carlo prior assumes
 options:
   attractive_gain: 1.0      # zeta, force per metre of goal distance
   attractive_radius: 1.0    # m, d*: quadratic potential within it, conic (constant pull) beyond
-  repulsive_gain: 0.02      # eta of each beam's hit (summed over the 60 beams; 0.5 eta (1/d - 1/d0)^2)
+  repulsive_gain: 0.02      # eta of each beam's hit (summed over the 60 beams; 0.5 eta (1/d - 1/d0)^2): a wall
+                            # across the way balances the far goal's pull of 1 at about 0.5 m clearance
   influence: 1.0            # m, d0: clearance from the robot's surface beyond which a hit does not repel
   min_clearance: 0.01       # m, floor of the clearance (a hit at 0 m stays finite)
   heading_gain: 1.5         # angular command per radian of the force's heading
