@@ -72,12 +72,11 @@ def test_recipe_trains_a_baseline_and_evaluates_its_checkpoint(tmp_path):
     proc = run(EVALUATE, "env=nav", f"checkpoint={tmp_path / 'train' / 'checkpoint.pt'}", "episodes=2", f"hydra.run.dir={tmp_path / 'eval'}")
     evaluated = last_json(proc.stdout)
     assert evaluated["algo"] == "residual" and set(evaluated["modes"]) == {"prior", "policy"}
-    # bcf_trl.deploy serves BCF's step only: a baseline's checkpoint is refused by name.
-    from bcf_trl.deploy import load
-    from bcf_trl.exceptions import ConfigError
+    # bcf_trl.deploy serves a baseline's checkpoint through its collector policy: modes policy and prior.
+    from bcf_trl.deploy import DeployedBaseline, load
 
-    with pytest.raises(ConfigError, match="algo=residual"):
-        load(tmp_path / "train" / "checkpoint.pt")
+    robot = load(tmp_path / "train" / "checkpoint.pt")
+    assert isinstance(robot, DeployedBaseline) and robot.modes == ("policy", "prior")
 
 
 def test_unknown_algorithm_fails_in_one_line_listing_the_choices(tmp_path):

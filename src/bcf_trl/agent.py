@@ -8,7 +8,7 @@ that interface, so one training loop serves every algorithm.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,6 +63,8 @@ class Agent:
             training envs (e.g. one that shows the policy the last reward).
         set_frames: told the frame count before each batch and evaluation
             (schedules, random initial frames); ``None`` when nothing depends on it.
+        deployed_reads: the tensors outside the policy module that its deploy
+            modes read (IBRL's critics); ``None`` when the policy module holds all.
     """
 
     actor_network: nn.Module
@@ -77,6 +79,7 @@ class Agent:
     annotate: Callable[[TensorDictBase], TensorDictBase] | None = None
     env_transform: Callable[[], Transform] | None = None
     set_frames: Callable[[int], None] | None = None
+    deployed_reads: Callable[[], Iterable[torch.Tensor]] | None = None
 
     def state_dict(self) -> dict[str, Any]:
         return {"loss": self.loss.state_dict(), "optimiser": self.optimiser.state_dict()}
@@ -84,6 +87,52 @@ class Agent:
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.loss.load_state_dict(state["loss"])
         self.optimiser.load_state_dict(state["optimiser"])
+
+    def policy_keys(self) -> list[str]:
+        """The entries of the loss's state dict that the deployed policy reads, in the loss's order.
+
+        A tensor is read if it is a parameter or buffer of ``policy`` or one of
+        ``deployed_reads``; it is matched to the loss's entry holding the same
+        storage (the policy and the loss share their networks). What the
+        policy holds beyond the loss (the prior's constants) is not trained:
+        the configuration rebuilds it.
+
+        Raises:
+            RuntimeError: a trainable parameter the policy reads is not in the loss's state dict.
+        """
+        reads = [*self.policy.parameters(), *self.policy.buffers(), *(self.deployed_reads() if self.deployed_reads else ())]
+
+        def where(tensor: torch.Tensor) -> tuple[int, tuple[int, ...], torch.dtype]:
+            return tensor.data_ptr(), tuple(tensor.shape), tensor.dtype
+
+        read = {where(t) for t in reads}
+        keys = [key for key, value in self.loss.state_dict(keep_vars=True).items() if where(value) in read]
+        held = {where(self.loss.state_dict(keep_vars=True)[key]) for key in keys}
+        orphans = [tuple(t.shape) for t in reads if t.requires_grad and where(t) not in held]
+        if orphans:
+            raise RuntimeError(f"the policy reads trainable tensors the loss does not hold (shapes {orphans})")
+        return keys
+
+    def policy_state_dict(self) -> dict[str, torch.Tensor]:
+        """The weights the deployed policy reads (see :meth:`policy_keys`), detached copies by loss key."""
+        state = self.loss.state_dict()
+        return {key: state[key].detach().clone() for key in self.policy_keys()}
+
+    def load_policy_state_dict(self, weights: Mapping[str, torch.Tensor]) -> None:
+        """Loads :meth:`policy_state_dict`'s weights; the loss's other entries keep their values.
+
+        Raises:
+            ValueError: an entry the policy reads is missing, or one it does not read is present.
+            RuntimeError: an entry's shape does not fit the network.
+        """
+        keys = self.policy_keys()
+        missing = [key for key in keys if key not in weights]
+        unexpected = [key for key in weights if key not in keys]
+        if missing or unexpected:
+            raise ValueError(f"policy weights: missing {missing}, not read by this policy {unexpected}")
+        state = self.loss.state_dict()
+        state.update(weights)
+        self.loss.load_state_dict(state)
 
     def transition(self, data: TensorDictBase, extra_keys: tuple[NestedKey, ...] = ()) -> TensorDictBase:
         """What the buffer stores of a flat collected batch: the loss's keys, ``action_key`` as ``action``.

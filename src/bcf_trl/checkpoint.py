@@ -1,4 +1,13 @@
-"""Checkpoint files: atomic writes, and loads that check what they load."""
+"""Checkpoint files: atomic writes, and loads that check what they load.
+
+Two kinds of file are read. A training checkpoint (``checkpoint.pt``, written
+by the Trainer) holds the configuration, the loss's and the optimiser's
+state, the replay buffer and the RNG states: everything a resumed run needs.
+A deploy file (written by :func:`bcf_trl.export.export`) holds the
+configuration, the frame count and only the weights the deployed policy
+reads (``policy``), with the marker ``format`` = :data:`DEPLOY_FORMAT`: it
+can be evaluated and deployed, never resumed.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +27,10 @@ ARCHITECTURE_FIELDS = ("members", "network", "env.name")
 
 
 TMP_SUFFIX = ".tmp"
+
+# A deploy file's marker and the layout version this code reads and writes.
+DEPLOY_FORMAT = "bcf_trl.deploy"
+DEPLOY_VERSION = 1
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -71,17 +84,21 @@ def _field(cfg: Mapping[str, Any], dotted: str) -> Any:
     return node
 
 
+def is_deploy_file(state: Mapping[str, Any]) -> bool:
+    """Whether a loaded file is a deploy file (policy weights only), not a training checkpoint."""
+    return isinstance(state, Mapping) and state.get("format") == DEPLOY_FORMAT
+
+
 def _looks_like_a_checkpoint(state: Any) -> bool:
     if not isinstance(state, Mapping):
         return False
-    config, agent = state.get("config"), state.get("agent")
-    return (
-        isinstance(config, Mapping)
-        and isinstance(config.get("env"), Mapping)
-        and isinstance(state.get("env_name"), str)
-        and isinstance(agent, Mapping)
-        and isinstance(agent.get("loss"), Mapping)
-    )
+    config = state.get("config")
+    if not (isinstance(config, Mapping) and isinstance(config.get("env"), Mapping) and isinstance(state.get("env_name"), str)):
+        return False
+    if is_deploy_file(state):
+        return isinstance(state.get("policy"), Mapping) and isinstance(state.get("frames"), int)
+    agent = state.get("agent")
+    return isinstance(agent, Mapping) and isinstance(agent.get("loss"), Mapping)
 
 
 def load_agent_weights(agent: Any, state: Mapping[str, Any], path: str | Path, optimiser: bool = True) -> None:
@@ -89,12 +106,21 @@ def load_agent_weights(agent: Any, state: Mapping[str, Any], path: str | Path, o
 
     Args:
         agent: a :class:`bcf_trl.agent.Agent`.
-        state: the checkpoint, from :func:`load_checkpoint`.
-        path: the checkpoint file (for the message).
+        state: the checkpoint or deploy file, from :func:`load_checkpoint`.
+        path: the file (for the message).
         optimiser: also restore the optimiser (training and resume); ``False`` loads the networks only.
+            A deploy file loads the policy's weights, every one it reads
+            (``Agent.load_policy_state_dict``, strict), and cannot restore an optimiser.
     """
+    if is_deploy_file(state) and optimiser:
+        raise CheckpointError(
+            f"checkpoint: {str(path)!r} is a deploy file (policy weights only: no optimiser, replay buffer or RNG states); "
+            "it cannot resume training, resume from the run's checkpoint.pt"
+        )
     try:
-        if optimiser:
+        if is_deploy_file(state):
+            agent.load_policy_state_dict(state["policy"])
+        elif optimiser:
             agent.load_state_dict(state["agent"])
         else:
             agent.loss.load_state_dict(state["agent"]["loss"])
@@ -110,10 +136,10 @@ def load_checkpoint(
     expect_env: str | None = None,
     expect_config: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Loads a checkpoint and checks it fits the requested run.
+    """Loads a checkpoint or a deploy file and checks it fits the requested run.
 
     Args:
-        path: the checkpoint file.
+        path: the checkpoint or deploy file.
         expect_env: the env the caller will use; a mismatch is an error.
         expect_config: the caller's configuration; architecture fields must match.
 
@@ -127,6 +153,10 @@ def load_checkpoint(
         state = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means an unusable file
         raise CheckpointError(f"checkpoint: cannot read {str(path)!r}: truncated, corrupted or not a torch file ({type(err).__name__})") from err
+    if is_deploy_file(state) and state.get("format_version") != DEPLOY_VERSION:
+        raise CheckpointError(
+            f"checkpoint: {str(path)!r} is a deploy file of format_version {state.get('format_version')!r}; this bcf_trl reads version {DEPLOY_VERSION}"
+        )
     if not _looks_like_a_checkpoint(state):
         raise CheckpointError(f"checkpoint: {str(path)!r} is not a bcf_trl checkpoint (no config, env_name and agent weights)")
     if expect_env is not None and state["env_name"] != expect_env:

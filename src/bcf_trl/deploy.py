@@ -1,14 +1,24 @@
-"""A trained BCF agent as a plain function for a robot's control loop: numpy in, numpy out.
+"""A trained agent as a plain function for a robot's control loop: numpy in, numpy out.
 
->>> robot = load("runs/nav/bcf/.../checkpoint.pt")
+>>> robot = load("results/nav/bcf/policy.pt")        # a deploy file, or a training checkpoint.pt
 >>> action, info = robot.act({"observation": obs, "laser": ranges, "goal_polar": goal})
+
+What is loaded. :func:`load` reads a training checkpoint or the deploy file
+:func:`export` (``recipes/export.py``) writes from one: the configuration and
+only the weights the deployed controller reads, a few MB (2.9 MB for BCF
+with ten members of 256x256). A BCF agent becomes a :class:`DeployedBCF`
+(modes ``bcf``, ``policy``, ``prior``, described below); a baseline (sac,
+residual, kl, corerl, mcf, ibrl) a
+:class:`~bcf_trl.deploy_baselines.DeployedBaseline` with the same calling
+convention and sensor checks (modes ``policy``, the algorithm's deployed
+controller, and ``prior``; see :mod:`bcf_trl.deploy_baselines`).
 
 What the caller passes. ``sensors`` maps names to arrays: ``"observation"``,
 the policy input exactly as the task env builds it (19 values for ``nav``, 20
 for ``panda``), plus every raw sensor the control prior reads, by the name of
 its ``("sensors", name)`` entry in the env (e.g. ``laser`` and ``goal_polar``
 for the navigation priors, ``qpos`` and ``goal_pos`` for the Panda priors;
-``DeployedBCF.required`` lists them). The
+``required`` lists them). The
 observation is not rebuilt from the sensors: the robot's driver already
 produces it for the policy, and rebuilding it here would duplicate the task's
 normalisation. Other sensors of the task (e.g. ``qvel``) are accepted and
@@ -18,7 +28,7 @@ Loading builds the task env once, unbatched and never stepped, for its specs
 and for the constants the controller takes from it (laser geometry, joint
 velocity limits, control period).
 
-What ``act`` returns. ``tanh`` of the chosen pre-squash mean (no sampling):
+What BCF's ``act`` returns. ``tanh`` of the chosen pre-squash mean (no sampling):
 ``bcf`` the product of the policy's and the prior's Gaussians, ``policy`` the
 ensemble's moment-matched Gaussian, ``prior`` the controller's own action on
 the noiseless sensors. Whatever the mode, ``info`` carries every Gaussian for
@@ -55,45 +65,21 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
 
-from bcf_trl.agent import Agent, make_agent
+from bcf_trl.agent import make_agent
+from bcf_trl.algorithms import get_algorithm
 from bcf_trl.checkpoint import load_agent_weights, load_checkpoint
 from bcf_trl.compiled import CompiledBCFStep
 from bcf_trl.config import validate_task
+from bcf_trl.deploy_base import OBSERVATION, Deployment, frame_sensors
+from bcf_trl.deploy_baselines import DeployedBaseline
 from bcf_trl.envs import make_env
 from bcf_trl.exceptions import ConfigError
+from bcf_trl.export import export
 from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
-from bcf_trl.priors.base import ControlPrior
-
-OBSERVATION = "observation"
 
 
-def _sensor_shapes(env: Any) -> dict[str, tuple[int, ...]]:
-    """Shapes of the ``observation`` and of every ``("sensors", name)`` entry of an unbatched env."""
-    spec = env.observation_spec
-    shapes = {OBSERVATION: tuple(spec[OBSERVATION].shape)}
-    if "sensors" in spec.keys():
-        for name, leaf in spec["sensors"].items():
-            shapes[name] = tuple(leaf.shape)
-    return shapes
-
-
-def frame_sensors(frame: TensorDictBase) -> dict[str, np.ndarray]:
-    """``act``'s input from one unbatched frame of the task env: what a robot driver would pass.
-
-    Args:
-        frame: holds ``observation`` and the ``("sensors", name)`` entries.
-
-    Returns:
-        ``observation`` and every sensor by name, as numpy arrays (views, not copies).
-    """
-    sensors = {OBSERVATION: frame.get(OBSERVATION).numpy()}
-    sensors.update({name: value.numpy() for name, value in frame.get("sensors").items()})
-    return sensors
-
-
-class DeployedBCF:
+class DeployedBCF(Deployment):
     """A BCF policy wrapped for a control loop: one observation in, one action out.
 
     Args:
@@ -101,19 +87,17 @@ class DeployedBCF:
         sensor_shapes: the accepted names and their shapes, ``observation`` included.
         seed: seed of the Monte-Carlo sensor noise, re-applied at every call
             (``act`` is then a pure function); ``None`` for fresh noise each call.
-        single_thread: run ``act`` with one intra-op thread (the previous count
-            is restored after the call). For one observation the kernels are too
-            small to gain from threads, and on a loaded machine a parallel
-            region waits for a descheduled thread: ``benchmarks/deploy_act.py``
-            measured one thread 10x faster on a busy 2-core host.
+        single_thread: run ``act`` with one intra-op thread (see :class:`~bcf_trl.deploy_base.Deployment`).
         compiled: run the step as one ``torch.compile`` graph
             (:class:`~bcf_trl.compiled.CompiledBCFStep`): about half the
             latency on a small CPU, for 6-31 s of compilation here, once, and
             a C++ compiler on the machine. Values match the eager step to
             float32 rounding.
 
-    Build one with :func:`load` (from a checkpoint), :meth:`from_agent` or :meth:`from_policy`.
+    Build one with :func:`load` (from a checkpoint or a deploy file), :meth:`from_agent` or :meth:`from_policy`.
     """
+
+    modes = DEPLOY_MODES
 
     def __init__(
         self,
@@ -123,28 +107,9 @@ class DeployedBCF:
         single_thread: bool = True,
         compiled: bool = False,
     ) -> None:
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise ConfigError(f"seed: must be an integer >= 0 or None, got {seed!r}")
-        if OBSERVATION not in sensor_shapes:
-            raise ConfigError("sensor_shapes: must include 'observation'")
-        prior: ControlPrior = policy.prior
-        self._prior = prior
-        self._policy = policy
-        self._shapes = {name: tuple(shape) for name, shape in sensor_shapes.items()}
-        # The controller's keys are ("sensors", name); it reads exactly these.
-        self.required = [OBSERVATION] + [key[-1] if isinstance(key, tuple) else key for key in prior.in_keys]
-        missing = [name for name in self.required if name not in self._shapes]
-        if missing:
-            raise ConfigError(f"sensor_shapes: the prior reads {missing}, which the task does not provide")
-        self.action_dim = int(prior.controller.action_dim)
-        self.seed = seed
-        self.single_thread = bool(single_thread)
-        self._generator = torch.Generator()
-        if seed is None:
-            self._generator.seed()
+        super().__init__(policy, sensor_shapes, seed=seed, single_thread=single_thread)
         self._step = CompiledBCFStep(policy, self._shapes) if compiled else None
 
-    # ------------------------------------------------------------ builders
     @classmethod
     def from_policy(
         cls, policy: BCFPolicy, env: Any, seed: int | None = 0, single_thread: bool = True, compiled: bool = False
@@ -159,54 +124,12 @@ class DeployedBCF:
         Returns:
             The deployment object.
         """
-        batch = len(env.batch_size)
-        shapes = {name: shape[batch:] for name, shape in _sensor_shapes(env).items()}
-        return cls(policy, shapes, seed=seed, single_thread=single_thread, compiled=compiled)
+        return super().from_policy(policy, env, seed=seed, single_thread=single_thread, compiled=compiled)
 
-    @classmethod
-    def from_agent(
-        cls, agent: Agent, env: Any, seed: int | None = 0, single_thread: bool = True, compiled: bool = False
-    ) -> DeployedBCF:
-        """Wraps an agent built by :func:`~bcf_trl.agent.make_agent` (trained or not); see :meth:`from_policy`."""
-        return cls.from_policy(agent.policy, env, seed=seed, single_thread=single_thread, compiled=compiled)
-
-    # ----------------------------------------------------------------- API
     @property
     def compiled(self) -> bool:
         """Whether ``act`` runs the ``torch.compile``d step."""
         return self._step is not None
-
-    @property
-    def sensor_names(self) -> list[str]:
-        """Every name ``act`` accepts (``observation`` and the task's sensors)."""
-        return list(self._shapes)
-
-    def _tensors(self, sensors: Mapping[str, Any]) -> dict[str, torch.Tensor]:
-        if not isinstance(sensors, Mapping):
-            raise ConfigError(f"sensors: expected a mapping of name to array, got {type(sensors).__name__}")
-        unknown = [name for name in sensors if name not in self._shapes]
-        if unknown:
-            raise ConfigError(f"sensors: unknown names {unknown}; this task's sensors are {self.sensor_names}")
-        missing = [name for name in self.required if name not in sensors]
-        if missing:
-            raise ConfigError(f"sensors: missing {missing}; act() needs {self.required}")
-        tensors = {}
-        for name in self.required:
-            value = sensors[name]
-            if torch.is_tensor(value):
-                value = value.detach().cpu().numpy()
-            try:
-                array = np.asarray(value)
-            except (TypeError, ValueError) as err:
-                raise ConfigError(f"sensors[{name!r}]: not a numeric array ({err})") from err
-            # Integers are accepted (exact in float32 for sensor-sized values); bool,
-            # complex, text and objects are a wiring error, not a measurement.
-            if array.dtype.kind not in "fiu":
-                raise ConfigError(f"sensors[{name!r}]: expected real numbers (float or int), got dtype {array.dtype}")
-            if array.shape != self._shapes[name]:
-                raise ConfigError(f"sensors[{name!r}]: expected shape {self._shapes[name]}, got {array.shape}")
-            tensors[name] = torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
-        return tensors
 
     def act(self, sensors: Mapping[str, Any], mode: str = "bcf") -> tuple[np.ndarray, dict[str, Any]]:
         """The deterministic action for one observation.
@@ -232,27 +155,13 @@ class DeployedBCF:
             ConfigError: an unknown mode, or a missing, unknown, misshapen or
                 non-numeric sensor.
         """
-        if mode not in DEPLOY_MODES:
-            raise ConfigError(f"mode: expected one of {DEPLOY_MODES}, got {mode!r}")
-        tensors = self._tensors(sensors)
-        threads = torch.get_num_threads() if self.single_thread else 1
-        if threads != 1:
-            torch.set_num_threads(1)
-        try:
-            # inference_mode is no_grad without autograd's version bookkeeping:
-            # about 25% less per-op overhead for these tiny kernels (deploy_act.py).
-            with torch.inference_mode():
-                return self._act(tensors, mode)
-        finally:
-            if threads != 1:
-                torch.set_num_threads(threads)
+        return self._call(sensors, mode)
 
     # ----------------------------------------------------------- internals
     def _act(self, tensors: dict[str, torch.Tensor], mode: str) -> tuple[np.ndarray, dict[str, Any]]:
+        td = self._frame(tensors)
         sensors = {name: tensors[name] for name in self.required[1:]}
-        td = TensorDict({OBSERVATION: tensors[OBSERVATION], "sensors": sensors}, batch_size=[])
-        if self.seed is not None:
-            self._generator.manual_seed(self.seed)
+        self._reseed()
         # One BCF pass computes every Gaussian reported in info. The tensor-level
         # call leaves a policy shared with a training run (from_agent) untouched:
         # its mode, its prior's generator and the tensordict's entries.
@@ -277,7 +186,7 @@ class DeployedBCF:
         if not bool(torch.isfinite(action).all()):
             # Last line of defence; the zero command is the safe stop.
             action, stop = torch.zeros_like(action), True
-        nonfinite = [name for name, value in tensors.items() if not bool(torch.isfinite(value).all())]
+        nonfinite = self._nonfinite(tensors)
         if policy_broken:
             nan = torch.full_like(prior.loc, float("nan"))
             policy_loc, policy_scale = nan, nan
@@ -330,22 +239,32 @@ def load(
     seed: int | None = 0,
     single_thread: bool = True,
     compiled: bool = False,
-) -> DeployedBCF:
-    """Loads a training checkpoint for deployment.
+) -> DeployedBCF | DeployedBaseline:
+    """Loads a trained agent for deployment, from a training checkpoint or a deploy file.
+
+    Only the weights the deployed controller reads are loaded (all of them: a
+    deploy file that lacks one is an error); the agent is rebuilt from the
+    file's configuration, and told the frames trained (MCF's gate).
 
     Args:
-        checkpoint: a ``checkpoint.pt`` written by training.
+        checkpoint: a ``checkpoint.pt`` written by training, or a deploy file
+            written by :func:`export` (``recipes/export.py``).
         env_options: overrides of the checkpoint's ``env`` options (e.g. the
             deployment's ``velocity_cap`` or ``laser_range``); ``name`` cannot change.
-        seed, single_thread, compiled: see :class:`DeployedBCF`.
+        seed, single_thread: see :class:`~bcf_trl.deploy_base.Deployment`.
+        compiled: BCF only, see :class:`DeployedBCF`.
 
     Returns:
-        The deployment object.
+        A :class:`DeployedBCF` for ``algo=bcf`` (modes ``bcf``, ``policy``,
+        ``prior``); a :class:`~bcf_trl.deploy_baselines.DeployedBaseline` for
+        the other algorithms (modes ``policy``, the algorithm's deployed
+        controller, and ``prior``).
 
     Raises:
-        CheckpointError: the file is missing, unreadable or not a bcf_trl checkpoint.
-        ConfigError: a bad ``env_options`` field, a checkpoint of another algorithm
-            than BCF, or ``compiled`` and torch.compile failed.
+        CheckpointError: the file is missing, unreadable or truncated, not a
+            bcf_trl checkpoint or deploy file, or its weights do not fit its configuration.
+        ConfigError: a bad ``env_options`` field, ``compiled`` with another
+            algorithm than BCF, or ``compiled`` and torch.compile failed.
     """
     state = load_checkpoint(checkpoint)
     cfg = dict(state["config"])
@@ -358,15 +277,17 @@ def load(
         env_cfg.update(env_options)
     cfg["env"] = env_cfg
     validate_task(cfg)
-    if cfg["algo"]["name"] != "bcf":
-        # DeployedBCF runs BCF's tensor-level step; the baselines deploy through their collector
-        # policy in mode "policy" (recipes/evaluate.py evaluates their checkpoints).
-        raise ConfigError(f"algo: deploy.load serves BCF checkpoints; this one is algo={cfg['algo']['name']} (evaluate it with recipes/evaluate.py)")
+    algorithm = get_algorithm(cfg["algo"]["name"])
+    if compiled and algorithm.name != "bcf":
+        raise ConfigError(f"compiled: only BCF's step is compiled; algo={algorithm.name} runs its collector policy eagerly")
     # One world, never stepped: only its specs and constants are used.
     env = make_env(env_cfg["name"], **{**{k: v for k, v in env_cfg.items() if k != "name"}, "batch_size": [1]})
     agent = make_agent(cfg, env)
     load_agent_weights(agent, state, checkpoint, optimiser=False)
-    return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread, compiled=compiled)
+    agent.tell_frames(int(state["frames"]))
+    if algorithm.name == "bcf":
+        return DeployedBCF.from_agent(agent, env, seed=seed, single_thread=single_thread, compiled=compiled)
+    return DeployedBaseline.from_agent(agent, env, seed=seed, single_thread=single_thread)
 
 
-__all__ = ["DeployedBCF", "frame_sensors", "load"]
+__all__ = ["DeployedBCF", "DeployedBaseline", "frame_sensors", "export", "load"]

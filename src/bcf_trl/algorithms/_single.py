@@ -145,6 +145,10 @@ class TwinCritic:
                 values.append(self.loss.qvalue_network(td.clone(False)).get("state_action_value").squeeze(0))
         return torch.stack(values)
 
+    def tensors(self) -> list[torch.Tensor]:
+        """The critics' parameters (the loss's online twins, not the targets): what :meth:`values` reads."""
+        return list(self.loss.qvalue_network_params.values(include_nested=True, leaves_only=True))
+
     def first(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``[*batch, 1]``: the first critic."""
         return self.values(observation, action)[0]

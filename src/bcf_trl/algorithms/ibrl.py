@@ -8,6 +8,10 @@ from the better proposal at s': ``V(s') = max(min_i Q'_i(s', a') - alpha log pi(
 min_i Q'_i(s', prior(s')))``, the prior's proposal without an entropy bonus
 (it is deterministic). The buffer stores the executed action and the prior's
 action at s'; the actor loss is SAC's.
+
+Deployed: the same arbitration with the actor's mean, so the deployed
+controller reads the actor and the twin critics (not their targets); a deploy
+file keeps both (``Agent.deployed_reads``).
 """
 
 from __future__ import annotations
@@ -96,7 +100,16 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     prior = make_prior(cfg, env)
     policy = IBRLPolicy(actor, prior, TwinCritic(loss))
     diagnostics = {**SINGLE_DIAGNOSTICS, "prior_share": ("prior_share", "mean")}
-    return finish_agent(cfg, actor_network, policy, loss, transition_keys=(("next", "prior_action"),), annotate=NextPriorAction(prior), diagnostics=diagnostics)
+    return finish_agent(
+        cfg,
+        actor_network,
+        policy,
+        loss,
+        transition_keys=(("next", "prior_action"),),
+        annotate=NextPriorAction(prior),
+        diagnostics=diagnostics,
+        deployed_reads=policy.critic.tensors,  # the deployed controller arbitrates with the critics
+    )
 
 
 ALGORITHM = Algorithm(name="ibrl", build=build, modes=("policy", "prior"))

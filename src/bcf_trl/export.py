@@ -1,0 +1,94 @@
+"""The deploy file of a trained run: what deployment and evaluation read, nothing that only resuming needs.
+
+A training checkpoint carries the critics and their targets, the optimiser's
+moments, the replay buffer and the RNG states (about 40 MB for BCF with ten
+members). A deployed controller reads far less: the actor (every member of
+BCF's ensemble) for every algorithm, and for IBRL also the twin critics,
+which choose between the actor's and the prior's action at every step. The
+deploy file keeps exactly those tensors, found as the loss's state-dict
+entries that share storage with what the built policy reads
+(:meth:`bcf_trl.agent.Agent.policy_keys`), plus the configuration the agent
+is built from, the env's name, the frames and updates trained and the
+algorithm's name, under the ``format`` marker of :mod:`bcf_trl.checkpoint`.
+
+>>> export("runs/nav/bcf/.../checkpoint.pt", "results/nav/bcf/policy.pt")
+
+The file loads with :func:`bcf_trl.deploy.load` and ``recipes/evaluate.py
+checkpoint=``; resuming training from it is an error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from bcf_trl.agent import make_agent
+from bcf_trl.algorithms import get_algorithm
+from bcf_trl.checkpoint import DEPLOY_FORMAT, DEPLOY_VERSION, is_deploy_file, load_agent_weights, load_checkpoint, save_checkpoint
+from bcf_trl.config import validate_task
+from bcf_trl.exceptions import CheckpointError, ConfigError
+
+
+def deploy_state(checkpoint: str | Path) -> dict[str, Any]:
+    """The content of the deploy file of a training checkpoint.
+
+    Args:
+        checkpoint: a ``checkpoint.pt`` written by training.
+
+    Returns:
+        ``format``, ``format_version``, ``algo``, ``config``, ``env_name``,
+        ``frames``, ``updates``, ``source`` (the checkpoint's path) and
+        ``policy`` (the weights the deployed policy reads, by the loss's state-dict key).
+
+    Raises:
+        CheckpointError: the file is missing, unreadable, not a training
+            checkpoint (a deploy file included), or its weights do not fit its configuration.
+    """
+    from bcf_trl.training import make_task_env  # the training stack, only when exporting
+
+    state = load_checkpoint(checkpoint)
+    if is_deploy_file(state):
+        raise CheckpointError(f"checkpoint: {str(checkpoint)!r} is already a deploy file; export reads a training checkpoint.pt")
+    cfg = state["config"]
+    validate_task(cfg)
+    algorithm = get_algorithm(cfg["algo"]["name"])
+    # One world, never stepped: the agent's shapes and the prior's constants come from it.
+    agent = make_agent(cfg, make_task_env(cfg, 1))
+    load_agent_weights(agent, state, checkpoint, optimiser=False)
+    return {
+        "format": DEPLOY_FORMAT,
+        "format_version": DEPLOY_VERSION,
+        "algo": algorithm.name,
+        "config": cfg,
+        "env_name": state["env_name"],
+        "frames": int(state["frames"]),
+        "updates": int(state.get("updates", 0)),
+        "source": str(checkpoint),
+        "policy": agent.policy_state_dict(),
+    }
+
+
+def export(checkpoint: str | Path, out: str | Path) -> Path:
+    """Writes the deploy file of a training checkpoint (atomically; the folder is created).
+
+    Args:
+        checkpoint: a ``checkpoint.pt`` written by training.
+        out: the deploy file to write (e.g. ``results/nav/bcf/policy.pt``).
+
+    Returns:
+        ``out``.
+
+    Raises:
+        CheckpointError: see :func:`deploy_state`.
+        ConfigError: ``out`` is the checkpoint itself.
+    """
+    checkpoint, out = Path(checkpoint), Path(out)
+    if out.exists() and checkpoint.exists() and out.resolve() == checkpoint.resolve():
+        raise ConfigError(f"out: {str(out)!r} is the checkpoint itself; write the deploy file elsewhere (e.g. policy.pt)")
+    state = deploy_state(checkpoint)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, state)
+    return out
+
+
+__all__ = ["deploy_state", "export"]
