@@ -1,13 +1,15 @@
 """Evaluate deploy modes (prior / policy / BCF) on seeded episodes; print DESIGN §4 JSON.
 
     python recipes/evaluate.py env=nav checkpoint=runs/.../checkpoint.pt episodes=20 seed=0
+    python recipes/evaluate.py env=nav checkpoint=results/nav/bcf/policy.pt episodes=50 seed=0   # a deploy file
     python recipes/evaluate.py env=nav checkpoint=PATH env.arena_file=envs/navigation/arenas/office.yaml
     python recipes/evaluate.py env=panda checkpoint=PATH 'env.goal_region.x=[-0.6,-0.3]'
     python recipes/evaluate.py env=nav algo=prior prior=apf episodes=50 seed=0
     python recipes/evaluate.py env=nav checkpoint=PATH episodes=1 video=true      # one GIF per mode
 
 The evaluation conditions (env.* options) come from the command line; the
-agent (members, networks, prior, sigma_d, ...) from the checkpoint.
+agent (members, networks, prior, sigma_d, ...) from the checkpoint or deploy file
+(recipes/export.py), which give the same numbers.
 """
 
 from __future__ import annotations

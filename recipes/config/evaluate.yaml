@@ -6,7 +6,7 @@ defaults:
   - config
   - _self_
 
-checkpoint: null       # a checkpoint.pt of recipes/bcf_sac.py (not needed with algo=prior)
+checkpoint: null       # a checkpoint.pt of recipes/bcf_sac.py or a deploy file of recipes/export.py (not needed with algo=prior)
 episodes: 20
 seed: 0
 plot: false            # write the paper-style figures into the run folder

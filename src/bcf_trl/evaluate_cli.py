@@ -1,4 +1,4 @@
-"""The evaluation run behind ``recipes/evaluate.py``: a checkpoint, or the prior alone."""
+"""The evaluation run behind ``recipes/evaluate.py``: a checkpoint or deploy file, or the prior alone."""
 
 from __future__ import annotations
 

@@ -23,15 +23,17 @@ def viewer_policy(agent: Any, mode: str = "bcf") -> Callable[[Any], np.ndarray]:
     """A ``dm_control.viewer`` policy: a deployed agent acting on the dm_control observation.
 
     Args:
-        agent: a :class:`bcf_trl.deploy.DeployedBCF` of the same task.
-        mode: deploy mode, ``bcf``, ``policy`` or ``prior``.
+        agent: a deployment of the same task (:func:`bcf_trl.deploy.load`'s
+            :class:`~bcf_trl.deploy.DeployedBCF` or :class:`~bcf_trl.deploy.DeployedBaseline`).
+        mode: one of the agent's deploy modes (``bcf``, ``policy``, ``prior`` for BCF).
 
     Returns:
         ``policy(time_step) -> action``: the agent's deterministic float32 action for the
         time step's observation dict (``observation`` and the sensors, as ``act`` takes them).
     """
-    if mode not in DEPLOY_MODES:
-        raise ConfigError(f"mode: unknown deploy mode {mode!r}; choose one of {list(DEPLOY_MODES)}")
+    modes = tuple(getattr(agent, "modes", DEPLOY_MODES))
+    if mode not in modes:
+        raise ConfigError(f"mode: unknown deploy mode {mode!r}; choose one of {list(modes)}")
 
     def policy(time_step: Any) -> np.ndarray:
         action, _ = agent.act(dict(time_step.observation), mode=mode)
