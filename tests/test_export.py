@@ -162,7 +162,9 @@ def test_loaded_deploy_file_acts_like_the_full_checkpoint(exported):
 
 
 def test_panda_deploy_file_acts_like_the_full_checkpoint(tmp_path):
-    cfg = compose_config(CONFIG_DIR, "config", ["env=panda", "members=3", "network.actor_hidden=[32,32]", "network.critic_hidden=[32,32]", "mc_samples=8"])
+    # With randomized prior functions: their fixed networks are buffers the policy reads, never trained.
+    overrides = ["env=panda", "members=3", "network.actor_hidden=[32,32]", "network.critic_hidden=[32,32]", "mc_samples=8", "network.prior_fn_scale=1.0"]
+    cfg = compose_config(CONFIG_DIR, "config", overrides)
     env = make_task_env(cfg, 1)
     agent = make_agent(cfg, env)
     randomise(agent, seed=11)

@@ -94,8 +94,8 @@ class Agent:
         A tensor is read if it is a parameter or buffer of ``policy`` or one of
         ``deployed_reads``; it is matched to the loss's entry holding the same
         storage (the policy and the loss share their networks). What the
-        policy holds beyond the loss (the prior's constants) is not trained:
-        the configuration rebuilds it.
+        policy holds beyond the loss (the prior's constants) is not trained
+        and not in a training checkpoint either: the configuration rebuilds it.
 
         Raises:
             RuntimeError: a trainable parameter the policy reads is not in the loss's state dict.
@@ -106,8 +106,9 @@ class Agent:
             return tensor.data_ptr(), tuple(tensor.shape), tensor.dtype
 
         read = {where(t) for t in reads}
-        keys = [key for key, value in self.loss.state_dict(keep_vars=True).items() if where(value) in read]
-        held = {where(self.loss.state_dict(keep_vars=True)[key]) for key in keys}
+        entries = self.loss.state_dict(keep_vars=True)
+        keys = [key for key, value in entries.items() if where(value) in read]
+        held = {where(entries[key]) for key in keys}
         orphans = [tuple(t.shape) for t in reads if t.requires_grad and where(t) not in held]
         if orphans:
             raise RuntimeError(f"the policy reads trainable tensors the loss does not hold (shapes {orphans})")

@@ -115,7 +115,7 @@ def load_agent_weights(agent: Any, state: Mapping[str, Any], path: str | Path, o
     if is_deploy_file(state) and optimiser:
         raise CheckpointError(
             f"checkpoint: {str(path)!r} is a deploy file (policy weights only: no optimiser, replay buffer or RNG states); "
-            "it cannot resume training, resume from the run's checkpoint.pt"
+            "it cannot resume training (resume from the run's checkpoint.pt)"
         )
     try:
         if is_deploy_file(state):
