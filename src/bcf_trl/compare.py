@@ -62,9 +62,9 @@ def curve(run: dict[str, Any], mode: str, metric: str) -> tuple[np.ndarray, np.n
     return frames, values
 
 
-def _seed_curves(runs: Sequence[dict[str, Any]], metric: str) -> tuple[np.ndarray, np.ndarray]:
-    """The evaluation frames all seeds share and ``[seeds, frames]`` values of the deployed mode."""
-    curves = [curve(r, r["deployed"], metric) for r in runs]
+def _seed_curves(runs: Sequence[dict[str, Any]], metric: str, mode: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluation frames all seeds share and ``[seeds, frames]`` values of ``mode`` (default: the deployed one)."""
+    curves = [curve(r, mode or r["deployed"], metric) for r in runs]
     common = sorted(set.intersection(*(set(f.tolist()) for f, _ in curves))) if curves else []
     values = np.array([[v[list(f).index(x)] for x in common] for f, v in curves])
     return np.array(common), values
@@ -164,7 +164,7 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
     """Learning curves of the deployed controllers: success rate and the task's quality metric
     (SPL on nav, manipulability on the Panda) against frames, mean +- std over seeds, the prior dashed."""
     env = runs[0]["env"]
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, metric in zip(axes, ("success_rate", QUALITY[env])):
         for index, algo in enumerate(dict.fromkeys(r["algo"] for r in runs)):
             group = [r for r in runs if r["algo"] == algo]
@@ -175,15 +175,21 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
             colour = f"C{index}"
             ax.plot(frames, mean, marker="o", ms=3, color=colour, label=f"{algo} ({group[0]['deployed']}, {len(group)} seeds)")
             ax.fill_between(frames, mean - std, mean + std, color=colour, alpha=0.2)
+            if group[0]["deployed"] != "policy":
+                # BCF's policy alone, from the same evaluations: what the fusion adds or costs.
+                alone_frames, alone = _seed_curves(group, metric, mode="policy")
+                if alone_frames.size:
+                    ax.plot(alone_frames, alone.mean(0), ls=":", marker="x", ms=4, color=colour, label=f"{algo} (policy alone)")
         level = prior_level(runs, metric)
         if math.isfinite(level):
             ax.axhline(level, color="k", ls="--", lw=1.2, label="prior")
         ax.set_xlabel("frames")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=5, frameon=False)
     fig.suptitle(f"{env}: deployed controller on the evaluation episodes (mean +- std over seeds)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     out_png = Path(out_png)
     fig.savefig(out_png, dpi=100)
     plt.close(fig)
