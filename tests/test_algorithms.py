@@ -375,3 +375,23 @@ def test_ibrl_executes_the_argmax_proposal_and_bootstraps_from_the_max(sign):
     clear = (q_prior - q_policy).abs() > 0.2
     torch.testing.assert_close(target[0][clear], expected[clear], rtol=0, atol=0.05)
     assert bool((q_prior > q_policy + 0.2).any()) and bool((q_prior < q_policy - 0.2).any())  # both branches of the max
+
+
+@pytest.mark.parametrize("algo", BASELINES)
+def test_a_nan_observation_falls_back_to_the_prior(algo):
+    """The actor cannot read a NaN observation: the deployed controller is the prior's own action, flagged."""
+    cfg, env, agent = build(algo, batch=2)
+    td = first_observation(env)
+    observation = td.get("observation").clone()
+    observation[0, 3] = float("nan")  # world 0 loses one value; world 1 is intact
+    td.set("observation", observation)
+    expected = controller_action(cfg, env, td)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = agent.policy(td.clone())
+    action, fallback = out.get("action"), out.get("fallback")
+    assert torch.isfinite(action).all() and bool(fallback[0].all()) and not bool(fallback[1].any())
+    if algo == "mcf":
+        # MCF fuses Gaussians, as BCF does: with the actor's weight at 0 it acts on the prior's
+        # Monte-Carlo Gaussian, whose mean differs from the noiseless controller's action by the sensor noise.
+        expected = torch.tanh(out.get("prior_presquash_loc"))
+    torch.testing.assert_close(action[0], expected[0].clamp(-1.0, 1.0))

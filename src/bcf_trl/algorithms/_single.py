@@ -205,9 +205,18 @@ class SingleAgentPolicy(TensorDictModuleBase):
         out.write(tensordict)
         return out
 
-    def finite_or_prior(self, action: torch.Tensor, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """``action`` where finite, else the prior's action (else zero); and the ``fallback`` flags."""
+    def finite_or_prior(
+        self, action: torch.Tensor, tensordict: TensorDictBase, actor_finite: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``action`` where finite, else the prior's action (else zero); and the ``fallback`` flags.
+
+        ``actor_finite`` (``[*batch, 1]``, the actor Gaussian's ``finite``) marks the rows whose actor
+        output was not finite: the ensemble replaces those by a finite placeholder, N(0, 1), which
+        must not be acted on (a NaN observation would otherwise drive the zero command, not the prior).
+        """
         ok = torch.isfinite(action).all(-1, keepdim=True)
+        if actor_finite is not None:
+            ok = ok & actor_finite
         if bool(ok.all()):
             return action, ~ok
         prior_action = self.prior.deterministic_action(tensordict)

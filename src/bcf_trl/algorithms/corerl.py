@@ -118,13 +118,13 @@ class CoreRLPolicy(SingleAgentPolicy):
         gaussian = self.actor_gaussian(tensordict)
         if exploration_type() != ExplorationType.RANDOM and LAST_REWARD not in tensordict.keys():
             # Deployed: the actor alone.
-            action, fallback = self.finite_or_prior(torch.tanh(gaussian.policy_loc), tensordict)
+            action, fallback = self.finite_or_prior(torch.tanh(gaussian.policy_loc), tensordict, gaussian.finite)
             tensordict.set("fallback", fallback)
             tensordict.set("action", action)
             return tensordict
         observation = tensordict.get(self.ensemble_actor.in_keys[0])
-        policy_action, broken = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict)
-        policy_mean, _ = self.finite_or_prior(torch.tanh(gaussian.policy_loc), tensordict)
+        policy_action, broken = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict, gaussian.finite)
+        policy_mean, _ = self.finite_or_prior(torch.tanh(gaussian.policy_loc), tensordict, gaussian.finite)
         prior_action = self.prior.deterministic_action(tensordict)
         prior_action = torch.where(torch.isfinite(prior_action), prior_action, policy_action)
         lam = self.mixing_weight(tensordict, observation, policy_mean)

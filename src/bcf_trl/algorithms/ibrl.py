@@ -70,7 +70,7 @@ class IBRLPolicy(SingleAgentPolicy):
         gaussian = self.actor_gaussian(tensordict)
         observation = tensordict.get(self.ensemble_actor.in_keys[0])
         prior_action = self.prior.deterministic_action(tensordict)
-        policy_action, broken = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict)
+        policy_action, broken = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict, gaussian.finite)
         prior_ok = torch.isfinite(prior_action).all(-1, keepdim=True)
         take_prior = (self.critic.min(observation, prior_action) > self.critic.min(observation, policy_action)) & prior_ok
         action = torch.where(take_prior, prior_action, policy_action)

@@ -125,7 +125,7 @@ class KLPolicy(SingleAgentPolicy):
     def act(self, tensordict: TensorDictBase) -> TensorDictBase:
         gaussian = self.actor_gaussian(tensordict)
         self.prior.moments(tensordict).write(tensordict)
-        action, fallback = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict)
+        action, fallback = self.finite_or_prior(squash_sample(gaussian.policy_loc, gaussian.policy_scale), tensordict, gaussian.finite)
         tensordict.set("fallback", fallback)
         tensordict.set("action", action)
         return tensordict

@@ -37,7 +37,7 @@ class ResidualPolicy(SingleAgentPolicy):
     def act(self, tensordict: TensorDictBase) -> TensorDictBase:
         gaussian = self.actor_gaussian(tensordict)
         residual = squash_sample(gaussian.policy_loc, gaussian.policy_scale)
-        ok = torch.isfinite(residual).all(-1, keepdim=True)
+        ok = torch.isfinite(residual).all(-1, keepdim=True) & gaussian.finite
         # A broken actor adds nothing: the prior acts alone (and that zero residual is stored).
         residual = torch.where(ok, residual, torch.zeros_like(residual))
         prior_action = self.prior.deterministic_action(tensordict)

@@ -51,7 +51,7 @@ class SACPolicy(SingleAgentPolicy):
             action = self.action_spec.rand(tensordict.batch_size)
         else:
             action = squash_sample(gaussian.policy_loc, gaussian.policy_scale)
-        action, fallback = self.finite_or_prior(action, tensordict)
+        action, fallback = self.finite_or_prior(action, tensordict, gaussian.finite)
         tensordict.set("fallback", fallback)
         tensordict.set("action", action)
         return tensordict
