@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from bcf_trl.algorithms import get_algorithm
+from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.config_compose import compose_config
 from bcf_trl.envs.navigation.arena import UNSEEN_ARENAS
 from bcf_trl.evaluate_cli import run_evaluation
@@ -75,7 +76,8 @@ def evaluate_cell(
     Args:
         config_dir: the recipes' config folder (``recipes/config``).
         env: the task.
-        algo: the trained algorithm, or ``prior`` (then ``checkpoint`` is None).
+        algo: the row's name (the algorithm or a variant of it, e.g. ``bcf_m3``), or ``prior``
+            (then ``checkpoint`` is None).
         checkpoint: a training checkpoint or deploy file of ``algo``.
         condition: a condition set of the task (:data:`CONDITION_SETS`).
         episodes, seed: the seeded evaluation episodes.
@@ -87,7 +89,9 @@ def evaluate_cell(
     if algo == "prior":
         overrides = [f"env={env}", "algo=prior", "modes=[prior]"]
     else:
-        modes = [m for m in get_algorithm(algo).modes if m != "prior"]
+        # The checkpoint names its algorithm: a folder may be a variant (e.g. ``bcf_m3``, BCF with M = 3).
+        trained = load_checkpoint(checkpoint)["config"]["algo"]["name"]
+        modes = [m for m in get_algorithm(trained).modes if m != "prior"]
         overrides = [f"env={env}", f"checkpoint={checkpoint}", f"modes=[{','.join(modes)}]"]
     overrides += [f"episodes={episodes}", f"seed={seed}", "progress=false", *condition_overrides(env, condition)]
     cfg = compose_config(Path(config_dir), "evaluate", overrides)
