@@ -68,6 +68,8 @@ eval:
   critic_diagnostics: true # log Q against Monte-Carlo returns on the evaluation episodes (bcf_trl.diagnostics)
 
 checkpoint_every: 3000     # frames; also written at exit and on SIGINT / SIGTERM
+snapshot_at_frames: []     # frames at which the policy's deploy file is also kept, as <run dir>/snapshots/frames_<n>.pt
+                           # (the weights after the first batch reaching n; for figures of the policy over training)
 
 logger:
   backend: csv             # csv | tensorboard | wandb | none (metrics.csv is always written)

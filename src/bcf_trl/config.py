@@ -146,6 +146,12 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(f"{switch[0]}: only env=nav has arenas to switch, not env={env['name']}")
     if switch and workers > 1:
         raise ConfigError(f"{switch[0]}: needs collector.workers=1 (worker processes build their own envs, which the trainer cannot switch)")
+    snapshots = cfg.get("snapshot_at_frames") or []
+    if not isinstance(snapshots, (list, tuple)) or not all(isinstance(n, int) and not isinstance(n, bool) for n in snapshots):
+        raise ConfigError(f"snapshot_at_frames: expected a list of frame counts, got {snapshots!r}")
+    for n in snapshots:
+        if not 1 <= n <= cfg["collector"]["total_frames"]:
+            raise ConfigError(f"snapshot_at_frames: {n} is outside 1..collector.total_frames ({cfg['collector']['total_frames']}); it would never be written")
     for field in ("checkpoint_every", "eval.every_frames", "logger.every_frames"):
         every = _integer(cfg, field, 1)
         if every % per_batch:

@@ -19,10 +19,11 @@ checkpoint=``; resuming training from it is an error.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from bcf_trl.agent import make_agent
+from bcf_trl.agent import Agent, make_agent
 from bcf_trl.algorithms import get_algorithm
 from bcf_trl.checkpoint import DEPLOY_FORMAT, DEPLOY_VERSION, is_deploy_file, load_agent_weights, load_checkpoint, save_checkpoint
 from bcf_trl.config import validate_task
@@ -51,19 +52,31 @@ def deploy_state(checkpoint: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint: {str(checkpoint)!r} is already a deploy file; export reads a training checkpoint.pt")
     cfg = state["config"]
     validate_task(cfg)
-    algorithm = get_algorithm(cfg["algo"]["name"])
     # One world, never stepped: the agent's shapes and the prior's constants come from it.
     agent = make_agent(cfg, make_task_env(cfg, 1))
     load_agent_weights(agent, state, checkpoint, optimiser=False)
+    return agent_deploy_state(agent, cfg, int(state["frames"]), int(state.get("updates", 0)), checkpoint)
+
+
+def agent_deploy_state(agent: Agent, cfg: Mapping[str, Any], frames: int, updates: int, source: str | Path) -> dict[str, Any]:
+    """The deploy file's content for an agent in memory (what :func:`deploy_state` reads from a checkpoint).
+
+    Args:
+        agent: the agent built from ``cfg``, with the weights to deploy.
+        cfg: its run configuration.
+        frames: frames it was trained on.
+        updates: gradient updates it was trained with.
+        source: where the weights come from (a checkpoint or a run folder), kept for the record.
+    """
     return {
         "format": DEPLOY_FORMAT,
         "format_version": DEPLOY_VERSION,
-        "algo": algorithm.name,
+        "algo": get_algorithm(cfg["algo"]["name"]).name,
         "config": cfg,
-        "env_name": state["env_name"],
-        "frames": int(state["frames"]),
-        "updates": int(state.get("updates", 0)),
-        "source": str(checkpoint),
+        "env_name": cfg["env"]["name"],
+        "frames": int(frames),
+        "updates": int(updates),
+        "source": str(source),
         "policy": agent.policy_state_dict(),
     }
 
@@ -91,4 +104,4 @@ def export(checkpoint: str | Path, out: str | Path) -> Path:
     return out
 
 
-__all__ = ["deploy_state", "export"]
+__all__ = ["agent_deploy_state", "deploy_state", "export"]

@@ -48,6 +48,7 @@ from bcf_trl.config import validate_training
 from bcf_trl.diagnostics import critic_diagnostics
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
+from bcf_trl.export import agent_deploy_state
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
 from bcf_trl.returns import n_step_transitions
@@ -167,6 +168,8 @@ class Trainer:
         self.arenas_switched = False
         if self._switch_due():  # resumed past the switch: collect where the uninterrupted run does
             self._switch_arenas()
+        # Deploy files of the policy at chosen frames (snapshots/frames_<n>.pt); a resumed run wrote those before its checkpoint.
+        self.pending_snapshots = sorted(n for n in cfg.get("snapshot_at_frames") or [] if n > self.frames)
         self.metrics = MetricsCSV(self.run_dir / "metrics.csv", truncate_after=self.frames if cfg.get("resume") else None)
         self.logger = self._make_logger()
         self.collector = self._make_collector()
@@ -212,6 +215,19 @@ class Trainer:
         self.arenas_switched = True
 
     # ------------------------------------------------------------ checkpoints
+    def _write_due_snapshots(self) -> None:
+        """The policy's deploy file for every snapshot frame the batch just collected has reached.
+
+        It holds the weights after that batch's updates; its ``frames`` is the
+        frame count reached (the first batch at or past the requested frame).
+        """
+        while self.pending_snapshots and self.frames >= self.pending_snapshots[0]:
+            requested = self.pending_snapshots.pop(0)
+            state = agent_deploy_state(self.agent, self.cfg, self.frames, self.updates, self.run_dir)
+            folder = self.run_dir / "snapshots"
+            folder.mkdir(exist_ok=True)
+            save_checkpoint(folder / f"frames_{requested}.pt", state)
+
     def _checkpoint(self) -> None:
         save_checkpoint(
             self.checkpoint_path,
@@ -367,6 +383,7 @@ class Trainer:
                     if count and self.cfg["collector"]["workers"] > 1:
                         # Worker processes act with their own copy of the policy.
                         self.collector.update_policy_weights_()
+                self._write_due_snapshots()
                 if self.frames % cfg["logger"]["every_frames"] == 0:
                     row = {**self._flush_diagnostics(), **{f"loss/{k}": v for k, v in losses.items()}}
                     elapsed = time.perf_counter() - started
