@@ -79,3 +79,30 @@ def test_the_shipped_seed_is_the_best_training_time_evaluation():
     assert shipped_run([run(2, 0.85, 1.0), run(1, 0.85, 1.0)])["seed"] == 1
     with pytest.raises(ValueError, match="one algorithm"):
         shipped_run([run(0, 0.8, 1.0), run(1, 0.8, 1.0, algo="sac")])
+
+
+def _fake_run(folder, prior: str, seed: int, final: dict, prior_final: dict) -> None:
+    """A run folder with one evaluation row: what a study of one algorithm with several priors writes."""
+    import yaml
+
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump({"algo": {"name": "bcf"}, "prior": {"name": prior}, "seed": seed, "env": {"name": "nav"}}))
+    columns = ["frames", "train/collisions", "time/frames_per_s"] + [f"eval/{m}/{k}" for m in ("bcf", "prior") for k in ("success_rate", "spl")]
+    values = [1000, 2, 10.0, final["success_rate"], final["spl"], prior_final["success_rate"], prior_final["spl"]]
+    (folder / "metrics.csv").write_text(",".join(columns) + "\n" + ",".join(map(str, values)) + "\n")
+    (folder / "eval.json").write_text(json.dumps({"frames": 1000, "modes": {"bcf": final, "prior": prior_final}}))
+
+
+def test_a_study_of_priors_is_grouped_by_folder_and_scored_against_each_groups_own_prior(tmp_path):
+    from bcf_trl.compare import find_runs, summarise
+
+    for seed, (apf, p) in enumerate([(0.8, 0.5), (0.6, 0.3)]):
+        _fake_run(tmp_path / "bcf_apf" / f"seed{seed}", "apf", seed, {"success_rate": 1.0, "spl": apf}, {"success_rate": 1.0, "spl": 0.7})
+        _fake_run(tmp_path / "bcf_p" / f"seed{seed}", "p", seed, {"success_rate": 0.5, "spl": p}, {"success_rate": 0.25, "spl": 0.2})
+    rows = {row["algo"]: row for row in summarise(find_runs(tmp_path))}
+    assert set(rows) == {"bcf_apf", "bcf_p", "prior (apf)", "prior (p)"}
+    assert np.isclose(rows["bcf_apf"]["spl_mean"], 0.7) and np.isclose(rows["bcf_apf"]["spl_gain_over_prior"], 0.0)
+    assert np.isclose(rows["bcf_p"]["spl_mean"], 0.4) and np.isclose(rows["bcf_p"]["spl_gain_over_prior"], 0.2)
+    assert np.isclose(rows["bcf_p"]["success_gain_over_prior"], 0.25) and rows["bcf_p"]["frames_to_prior_spl"] == 1000
+    assert rows["bcf_apf"]["frames_to_prior_spl"] == 1000 and rows["bcf_apf"]["training_failures_mean"] == 2
+    assert rows["prior (p)"]["spl_mean"] == 0.2 and rows["prior (apf)"]["spl_mean"] == 0.7

@@ -1,11 +1,15 @@
 """Comparison of algorithms from their run folders: learning curves and a summary table.
 
 The run folders are ordinary ones of ``recipes/bcf_sac.py`` (``config.yaml``,
-``metrics.csv``, ``eval.json``), one per algorithm and seed, for one task.
+``metrics.csv``, ``eval.json``), laid out as ``<root>/<label>/seed<k>/``, for
+one task. Runs are grouped by the label: the algorithm's name in
+``recipes/compare.py``'s layout, a variant's name in a study of one algorithm
+(``bcf_sd0.1``, ``bcf_random``, ...).
 Each algorithm is scored by the controller it deploys
 (:attr:`~bcf_trl.algorithms._base.Algorithm.deployed`: ``bcf`` for BCF,
 ``policy`` for the baselines); the prior's level is the ``prior`` mode of the
-same evaluation episodes.
+same evaluation episodes, for each group its own (a study of priors compares
+several).
 """
 
 from __future__ import annotations
@@ -31,13 +35,19 @@ QUALITY = {"nav": "spl", "panda": "manipulability_mean"}
 FAILURES = {"nav": ("train/collisions",), "panda": ("train/collisions", "train/joint_limits")}
 
 
+# Line styles of the priors' levels (black), one per prior in a study of several.
+PRIOR_DASHES = ("--", "-.", (0, (6, 2, 1, 2, 1, 2)), (0, (1, 1)))
+
+
 def load_run(run_dir: Path) -> dict[str, Any]:
-    """One run folder: its algorithm, seed, env, metric rows and final evaluation."""
+    """One run folder: its label (the folder above ``seed<k>``), algorithm, prior, seed, env, metric rows and final evaluation."""
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     algo = cfg["algo"]["name"]
     return {
         "dir": run_dir,
+        "label": run_dir.parent.name,
         "algo": algo,
+        "prior": cfg["prior"]["name"],
         "seed": cfg["seed"],
         "env": cfg["env"]["name"],
         "deployed": get_algorithm(algo).deployed,
@@ -108,16 +118,29 @@ def shipped_run(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return max(runs, key=rank)
 
 
+def _groups(runs: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """The runs by label, in the order first seen."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for run in runs:
+        groups.setdefault(run["label"], []).append(run)
+    return groups
+
+
+def _prior_name(priors: Sequence[str], name: str) -> str:
+    return "prior" if len(priors) == 1 else f"prior ({name})"
+
+
 def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per algorithm: final score (mean and std over seeds), gain over the prior,
-    frames to reach the prior's success rate and quality, training failures (total and per 10k frames)
-    and frames/s."""
+    """One row per label: final score (mean and std over seeds), gain over its prior,
+    frames to reach its prior's success rate and quality, training failures (total and per 10k frames)
+    and frames/s; then one row per prior (``prior``, or ``prior (<name>)`` when the groups' priors differ)."""
     env = runs[0]["env"]
     quality = QUALITY[env]
-    prior_success, prior_quality = prior_level(runs, "success_rate"), prior_level(runs, quality)
     rows = []
-    for algo in dict.fromkeys(r["algo"] for r in runs):
-        group = [r for r in runs if r["algo"] == algo]
+    for label, group in _groups(runs).items():
+        algo = label
+        # The prior's level on the same evaluation episodes as the group's own runs.
+        prior_success, prior_quality = prior_level(group, "success_rate"), prior_level(group, quality)
         final = [r["eval"]["modes"][r["deployed"]] for r in group]
         success = np.array([f["success_rate"] for f in final], dtype=float)
         score = np.array([np.nan if f.get(quality) is None else f[quality] for f in final], dtype=float)
@@ -127,6 +150,7 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         rows.append({
             "algo": algo,
             "mode": group[0]["deployed"],
+            "prior": group[0]["prior"],
             "seeds": len(group),
             "frames": int(group[0]["eval"]["frames"]),
             "success_mean": float(success.mean()),
@@ -142,7 +166,11 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "training_failures_per_10k_frames": float(np.mean(failures / trained * 1e4)),
             "frames_per_s_mean": float(np.nanmean(fps)) if np.isfinite(fps).any() else None,
         })
-    rows.append({"algo": "prior", "mode": "prior", "success_mean": prior_success, f"{quality}_mean": prior_quality})
+    priors = list(dict.fromkeys(r["prior"] for r in runs))
+    for name in priors:
+        group = [r for r in runs if r["prior"] == name]
+        rows.append({"algo": _prior_name(priors, name), "mode": "prior", "prior": name,
+                     "success_mean": prior_level(group, "success_rate"), f"{quality}_mean": prior_level(group, quality)})
     return rows
 
 
@@ -164,10 +192,10 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
     """Learning curves of the deployed controllers: success rate and the task's quality metric
     (SPL on nav, manipulability on the Panda) against frames, mean +- std over seeds, the prior dashed."""
     env = runs[0]["env"]
+    priors = list(dict.fromkeys(r["prior"] for r in runs))
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, metric in zip(axes, ("success_rate", QUALITY[env])):
-        for index, algo in enumerate(dict.fromkeys(r["algo"] for r in runs)):
-            group = [r for r in runs if r["algo"] == algo]
+        for index, (algo, group) in enumerate(_groups(runs).items()):
             frames, values = _seed_curves(group, metric)
             if not frames.size:
                 continue
@@ -180,9 +208,11 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
                 alone_frames, alone = _seed_curves(group, metric, mode="policy")
                 if alone_frames.size:
                     ax.plot(alone_frames, alone.mean(0), ls=":", marker="x", ms=4, color=colour, label=f"{algo} (policy alone)")
-        level = prior_level(runs, metric)
-        if math.isfinite(level):
-            ax.axhline(level, color="k", ls="--", lw=1.2, label="prior")
+        for index, name in enumerate(priors):
+            level = prior_level([r for r in runs if r["prior"] == name], metric)
+            if math.isfinite(level):
+                dashes = PRIOR_DASHES[index % len(PRIOR_DASHES)]
+                ax.axhline(level, color="k", ls=dashes, lw=1.2, alpha=0.8, label=_prior_name(priors, name))
         ax.set_xlabel("frames")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
