@@ -1,0 +1,76 @@
+"""recipes/plot_arena_switch.py on a tiny arena-switch run: the figure, its numbers, and the tanh-Gaussian density."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from bcf_trl.switch_figure import squashed_density
+from bcf_trl.training import Trainer
+from conftest import compose_config
+from test_arena_switch import SWITCH
+from test_recipes import REPO, last_json
+
+SCRIPT = REPO / "recipes" / "plot_arena_switch.py"
+
+
+def test_the_squashed_density_is_that_of_tanh_of_gaussian_samples() -> None:
+    a = np.linspace(-0.999, 0.999, 20001)
+    for loc, scale in ((0.3, 0.5), (-1.2, 0.8), (0.0, 2.0)):
+        density = squashed_density(a, loc, scale)
+        # The mass of |a| <= 0.999 is that of |u| <= atanh(0.999) under N(loc, scale).
+        cdf = lambda u: 0.5 * (1 + math.erf((u - loc) / (scale * math.sqrt(2))))  # noqa: E731
+        assert abs(np.trapezoid(density, a) - (cdf(math.atanh(0.999)) - cdf(-math.atanh(0.999)))) < 1e-3
+        samples = torch.tanh(torch.randn(400_000, generator=torch.Generator().manual_seed(0), dtype=torch.float64) * scale + loc).numpy()
+        edges = np.linspace(-0.9, 0.9, 19)
+        histogram = np.histogram(samples, bins=edges)[0] / (len(samples) * np.diff(edges))
+        centres = 0.5 * (edges[1:] + edges[:-1])
+        mean_density = np.array([squashed_density(np.linspace(lo, hi, 101), loc, scale).mean() for lo, hi in zip(edges[:-1], edges[1:])])
+        assert np.allclose(histogram, mean_density, rtol=0.03, atol=0.005), (loc, scale, centres)
+
+
+@pytest.fixture(scope="module")
+def switch_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("switch")
+    cfg = compose_config(*SWITCH, "collector.total_frames=600", "snapshot_at_frames=[275,325,600]")
+    Trainer(cfg, run_dir).train()
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))  # as recipes/bcf_sac.py writes it
+    return run_dir
+
+
+def test_the_figure_and_its_numbers(switch_run, tmp_path) -> None:
+    out = tmp_path / "switch.png"
+    command = [sys.executable, str(SCRIPT), str(switch_run), str(switch_run), "--out", str(out), "--just-after", "50", "--prior-steps", "3"]
+    proc = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = last_json(proc.stdout)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and json.loads(out.with_suffix(".json").read_text()) == summary
+    assert [m["arena"] for m in summary["moments"]] == ["simple", "office", "office"]
+    assert [m["snapshot"].rsplit("/", 1)[1] for m in summary["moments"]] == ["frames_275.pt", "frames_325.pt", "frames_600.pt"]
+    for moment in summary["moments"]:
+        # The fused Gaussian is the product of the prior's and the policy's (closed form).
+        (m1, s1), (m2, s2), (m, s) = moment["prior"], moment["policy"], moment["fused"]
+        precision = 1 / s1**2 + 1 / s2**2
+        assert math.isclose(s, precision**-0.5, rel_tol=1e-4) and math.isclose(m, (m1 / s1**2 + m2 / s2**2) / precision, rel_tol=1e-4, abs_tol=1e-6)
+        assert math.isclose(moment["prior_share"], 1 / s1**2 / precision, rel_tol=1e-4)
+    with open(switch_run / "metrics.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("train/collisions")]
+    after = sum(float(r["train/collisions"]) for r in rows if float(r["frames"]) > 275)
+    assert summary["bcf"]["collisions_after_switch"] == after == summary["sac"]["collisions_after_switch"]
+    assert summary["bcf"]["collisions_before_switch"] == sum(float(r["train/collisions"]) for r in rows) - after
+
+
+def test_a_run_without_a_switch_is_refused(tmp_path) -> None:
+    run_dir = tmp_path / "plain"
+    run_dir.mkdir()
+    (run_dir / "config.yaml").write_text("env:\n  name: nav\n  arena_file: null\n")
+    proc = subprocess.run([sys.executable, str(SCRIPT), str(run_dir), str(run_dir), "--out", str(tmp_path / "x.png")], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip().endswith("has no env.switch_arena_at_frames; not an arena-switch run")
