@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from bcf_trl.algorithms import ALGORITHM_NAMES, get_algorithm
+from bcf_trl.checks import checked_number
 from bcf_trl.envs import ENV_NAMES
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import PRIOR_SPACES
@@ -37,17 +38,7 @@ def _integer(cfg, field: str, minimum: int) -> int:
 
 
 def _number(cfg, field: str, low: float, high: float = float("inf"), low_open: bool = True, high_open: bool = False) -> float:
-    value = _get(cfg, field)
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ConfigError(f"{field}: must be a number, got {value!r}")
-    if not math.isfinite(value):  # nan passes every comparison below; inf is never a usable setting
-        raise ConfigError(f"{field}: must be finite, got {value!r}")
-    too_low = value <= low if low_open else value < low
-    too_high = value >= high if high_open else value > high
-    if too_low or too_high:
-        left, right = ("(" if low_open else "["), (")" if high_open else "]")
-        raise ConfigError(f"{field}: must lie in {left}{low}, {high}{right}, got {value!r}")
-    return float(value)
+    return checked_number(_get(cfg, field), field, low, high, low_open=low_open, high_open=high_open)
 
 
 def _positive_values(cfg, field: str, allow_zero: bool) -> None:

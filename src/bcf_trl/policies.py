@@ -26,7 +26,7 @@ Training and evaluation count each kind.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 from tensordict import TensorDictBase
@@ -93,7 +93,33 @@ def squash_sample(loc: torch.Tensor, scale: torch.Tensor, generator: torch.Gener
     return torch.tanh(loc)
 
 
-class BCFPolicy(TensorDictModuleBase):
+class PriorPolicyModes:
+    """The deploy mode and the prior's fusion space of a collector policy that holds a control ``prior``.
+
+    A subclass lists its deploy modes in ``modes``; setting ``mode`` to another is a ConfigError.
+    """
+
+    modes: tuple[str, ...] = DEPLOY_MODES
+    prior: Any
+    _mode: str
+
+    @property
+    def prior_space(self) -> str:
+        """Where the prior's Gaussian meets the policy's (the prior's ``space``)."""
+        return self.prior.space
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        if value not in self.modes:
+            raise ConfigError(f"mode: expected one of {self.modes}, got {value!r}")
+        self._mode = value
+
+
+class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
     """Bayesian Controller Fusion as a TorchRL policy.
 
     Args:
@@ -132,21 +158,6 @@ class BCFPolicy(TensorDictModuleBase):
             "safe_stop",
             "action",
         ]
-
-    @property
-    def prior_space(self) -> str:
-        """Where the prior's Gaussian is fused (the prior's ``space``)."""
-        return self.prior.space
-
-    @property
-    def mode(self) -> str:
-        return self._mode
-
-    @mode.setter
-    def mode(self, value: str) -> None:
-        if value not in DEPLOY_MODES:
-            raise ConfigError(f"mode: expected one of {DEPLOY_MODES}, got {value!r}")
-        self._mode = value
 
     def gaussians(
         self,

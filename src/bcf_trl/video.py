@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +106,30 @@ def _nav_frames(rollout: TensorDictBase, episode: int) -> dict[str, np.ndarray]:
     }
 
 
+def _std_and_share(rollout: TensorDictBase, mode: str, episode: int, end: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """BCF's policy std and prior share over steps ``0..end`` of an episode (None for the other modes)."""
+    if mode != "bcf" or "policy_scale" not in rollout.keys():
+        return None, None
+    return policy_std(rollout, episode, end), rollout.get("prior_share")[episode, : end + 1].mean(-1).numpy()
+
+
+def _uncertainty_text(std: np.ndarray | None, share: np.ndarray | None, t: int, separator: str) -> str:
+    return "" if std is None or share is None else f"\npolicy std {std[t]:.2f}{separator}prior share {share[t]:.2f}"
+
+
+def _write_gif(fig: Any, path: str | Path, fps: int, dpi: int, steps: Sequence[int], draw: Callable[[int, int], None]) -> Path:
+    """Grabs one GIF frame of ``fig`` per shown step after ``draw(index, step)`` updated it; closes the figure."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi):
+        for index, t in enumerate(steps):
+            draw(index, t)
+            writer.grab_frame()
+    plt.close(fig)
+    return path
+
+
 def write_nav_video(
     env: Any, rollout: TensorDictBase, mode: str, path: str | Path, episode: int = 0, fps: int = 20, every: int = 1, dpi: int = 80
 ) -> Path:
@@ -129,8 +153,7 @@ def write_nav_video(
     data = _nav_frames(rollout, episode)
     steps = len(data["pose"])
     xy = np.concatenate([data["start"][None], data["pose"][:, :2]])
-    std = policy_std(rollout, episode, steps - 1) if mode == "bcf" and "policy_scale" in rollout.keys() else None
-    share = rollout.get("prior_share")[episode, :steps].mean(-1).numpy() if std is not None else None
+    std, share = _std_and_share(rollout, mode, episode, steps - 1)
     layout = env.layout(int(rollout.get("layout_id")[episode, 0, 0]))
 
     fig = plt.figure(figsize=NAV_FIGSIZE)
@@ -161,30 +184,23 @@ def write_nav_video(
     # The range noise makes a miss read a little short of the range: 3 sigma tells hits from misses.
     hit_below = env.laser_range - 3.0 * env.laser_noise - 1e-6
     segments = np.stack([xy[:-1], xy[1:]], axis=1)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    writer = PillowWriter(fps=fps)
-    with writer.saving(fig, str(path), dpi):
-        for t in shown_steps(steps, every):
-            x, y, yaw = data["pose"][t]
-            ranges = data["laser"][t]
-            ends = np.stack([x + ranges * np.cos(yaw + angles), y + ranges * np.sin(yaw + angles)], axis=-1)
-            beams.set_segments(np.stack([np.broadcast_to((x, y), ends.shape), ends], axis=1))
-            beams.set_color(np.where((ranges < hit_below)[:, None], (0.85, 0.1, 0.1, 0.8), (0.5, 0.5, 0.5, 0.35)))
-            path_lines.set_segments(segments[: t + 1])
-            if std is not None:
-                path_lines.set_array(std[: t + 1])
-            robot.center = (x, y)
-            robot.set_facecolor("k" if data["collision"][t] else "tab:cyan")
-            heading.set_data([x, x + env.robot_radius * math.cos(yaw)], [y, y + env.robot_radius * math.sin(yaw)])
-            status = "collision" if data["collision"][t] else ("at goal" if data["reached"][t] else "")
-            text = f"{mode:<6} step {t + 1:>3}/{steps} {status}"
-            if std is not None:
-                text += f"\npolicy std {std[t]:.2f}  prior share {share[t]:.2f}"
-            label.set_text(text)
-            writer.grab_frame()
-    plt.close(fig)
-    return path
+
+    def draw(_: int, t: int) -> None:
+        x, y, yaw = data["pose"][t]
+        ranges = data["laser"][t]
+        ends = np.stack([x + ranges * np.cos(yaw + angles), y + ranges * np.sin(yaw + angles)], axis=-1)
+        beams.set_segments(np.stack([np.broadcast_to((x, y), ends.shape), ends], axis=1))
+        beams.set_color(np.where((ranges < hit_below)[:, None], (0.85, 0.1, 0.1, 0.8), (0.5, 0.5, 0.5, 0.35)))
+        path_lines.set_segments(segments[: t + 1])
+        if std is not None:
+            path_lines.set_array(std[: t + 1])
+        robot.center = (x, y)
+        robot.set_facecolor("k" if data["collision"][t] else "tab:cyan")
+        heading.set_data([x, x + env.robot_radius * math.cos(yaw)], [y, y + env.robot_radius * math.sin(yaw)])
+        status = "collision" if data["collision"][t] else ("at goal" if data["reached"][t] else "")
+        label.set_text(f"{mode:<6} step {t + 1:>3}/{steps} {status}" + _uncertainty_text(std, share, t, "  "))
+
+    return _write_gif(fig, path, fps, dpi, shown_steps(steps, every), draw)
 
 
 # -------------------------------------------------------------------------- panda
@@ -299,8 +315,7 @@ def write_panda_video(
     nxt = rollout.get("next")
     manip = nxt.get("manipulability")[episode, : end + 1, 0].numpy()
     distance = nxt.get("goal_distance")[episode, : end + 1, 0].numpy()
-    std = policy_std(rollout, episode, end) if mode == "bcf" and "policy_scale" in rollout.keys() else None
-    share = rollout.get("prior_share")[episode, : end + 1].mean(-1).numpy() if std is not None else None
+    std, share = _std_and_share(rollout, mode, episode, end)
     height, width = PANDA_FRAME
     dpi = 100  # the figure is exactly the frame: width / dpi by height / dpi inches
     fig = plt.figure(figsize=(width / dpi, height / dpi))
@@ -309,19 +324,13 @@ def write_panda_video(
     image = ax.imshow(frames[0], interpolation="nearest")
     label = ax.text(0.02, 0.03, "", transform=ax.transAxes, va="bottom", fontsize=7, family="monospace",
                     bbox={"fc": "white", "alpha": 0.75, "ec": "none"})  # fmt: skip
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    writer = PillowWriter(fps=fps)
-    with writer.saving(fig, str(path), dpi):
-        for frame, t in zip(frames, shown_steps(end + 1, every)):
-            image.set_data(frame)
-            text = f"{mode:<6} step {t + 1:>3}/{end + 1}\nmanipulability {manip[t]:.3f}\ngoal distance {distance[t]:.2f} m"
-            if std is not None:
-                text += f"\npolicy std {std[t]:.2f}\nprior share {share[t]:.2f}"
-            label.set_text(text)
-            writer.grab_frame()
-    plt.close(fig)
-    return path
+
+    def draw(index: int, t: int) -> None:
+        image.set_data(frames[index])
+        text = f"{mode:<6} step {t + 1:>3}/{end + 1}\nmanipulability {manip[t]:.3f}\ngoal distance {distance[t]:.2f} m"
+        label.set_text(text + _uncertainty_text(std, share, t, "\n"))
+
+    return _write_gif(fig, path, fps, dpi, shown_steps(end + 1, every)[: len(frames)], draw)
 
 
 # ------------------------------------------------------------------------- entry

@@ -14,13 +14,15 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs import EnvBase
-from torchrl.objectives import SoftUpdate, ValueEstimators
+from torchrl.objectives import SoftUpdate
 
 from bcf_trl.agent import Agent, make_optimiser
-from bcf_trl.algorithms.bcf import target_entropy, unbatched_action_spec
-from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians, EnsembleLinear, make_actor_network, make_ensemble_actor, make_ensemble_critic
+from bcf_trl.algorithms.bcf import actor_and_sac_loss
+from bcf_trl.checks import checked_number
+from bcf_trl.ensemble import EnsembleActor, EnsembleGaussians, EnsembleLinear
 from bcf_trl.exceptions import ConfigError
 from bcf_trl.losses import EnsembleSACLoss
+from bcf_trl.policies import PriorPolicyModes
 from bcf_trl.priors.base import ControlPrior
 
 SINGLE_DIAGNOSTICS: dict[NestedKey, tuple[str, str]] = {
@@ -43,16 +45,8 @@ def require_one_process(cfg: Mapping[str, Any], reason: str) -> None:
 
 
 def algo_number(cfg: Mapping[str, Any], key: str, low: float, high: float = math.inf, low_open: bool = False, high_open: bool = False) -> float:
-    """``cfg.algo.<key>``, checked to lie in the interval; a ConfigError names the field otherwise."""
-    value = cfg["algo"].get(key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"algo.{key}: must be a number, got {value!r}")
-    too_low = value <= low if low_open else value < low
-    too_high = value >= high if high_open else value > high
-    if too_low or too_high:
-        left, right = ("(" if low_open else "["), (")" if high_open else "]")
-        raise ConfigError(f"algo.{key}: must lie in {left}{low}, {high}{right}, got {value!r}")
-    return float(value)
+    """``cfg.algo.<key>``, checked to lie in the interval (:func:`bcf_trl.checks.checked_number`)."""
+    return checked_number(cfg["algo"].get(key), f"algo.{key}", low, high, low_open=low_open, high_open=high_open)
 
 
 def build_sac_parts(cfg: Mapping[str, Any], env: EnvBase, loss_class: type[EnsembleSACLoss] = EnsembleSACLoss, **loss_kwargs):
@@ -65,23 +59,7 @@ def build_sac_parts(cfg: Mapping[str, Any], env: EnvBase, loss_class: type[Ensem
         **loss_kwargs: extra arguments of ``loss_class``.
     """
     require_one_member(cfg)
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_dim = env.action_spec.shape[-1]
-    spec = unbatched_action_spec(env)
-    network, optim = cfg["network"], cfg["optim"]
-    actor_network = make_actor_network(1, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale"))
-    loss = loss_class(
-        make_ensemble_actor(actor_network, spec),
-        make_ensemble_critic(1, obs_dim, action_dim, tuple(network["critic_hidden"])),
-        members=1,
-        bc_weight=float(optim.get("bc_weight", 0.0)),
-        action_spec=spec,
-        alpha_init=optim["alpha_init"],
-        loss_function=optim["loss_function"],
-        target_entropy=target_entropy(cfg),
-        **loss_kwargs,
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
+    actor_network, loss = actor_and_sac_loss(cfg, env, 1, loss_class, **loss_kwargs)
     return actor_network, EnsembleActor(actor_network, 1), loss
 
 
@@ -158,7 +136,7 @@ class TwinCritic:
         return self.values(observation, action).amin(0)
 
 
-class SingleAgentPolicy(TensorDictModuleBase):
+class SingleAgentPolicy(PriorPolicyModes, TensorDictModuleBase):
     """A collector policy around one SAC actor and the control prior.
 
     Deploy modes: ``policy`` (the algorithm's controller, :meth:`act`) and
@@ -183,21 +161,6 @@ class SingleAgentPolicy(TensorDictModuleBase):
         self._mode = "policy"
         self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
         self.out_keys = [*ensemble_actor.out_keys, *out_keys, "fallback", "action"]
-
-    @property
-    def prior_space(self) -> str:
-        """Where the prior's Gaussian meets the policy's (the prior's ``space``)."""
-        return self.prior.space
-
-    @property
-    def mode(self) -> str:
-        return self._mode
-
-    @mode.setter
-    def mode(self, value: str) -> None:
-        if value not in self.modes:
-            raise ConfigError(f"mode: expected one of {self.modes}, got {value!r}")
-        self._mode = value
 
     def actor_gaussian(self, tensordict: TensorDictBase) -> EnsembleGaussians:
         """The actor's Gaussian for ``observation``, written to ``policy_loc``/``policy_scale``."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
@@ -28,6 +29,40 @@ def target_entropy(cfg: Mapping[str, Any]) -> str | float:
     return "auto" if value is None else float(value)
 
 
+def actor_and_sac_loss(
+    cfg: Mapping[str, Any], env: EnvBase, members: int, loss_class: type[EnsembleSACLoss] = EnsembleSACLoss, **loss_kwargs: Any
+) -> tuple[nn.Module, EnsembleSACLoss]:
+    """The actor network of ``members`` members and the ensemble SAC loss around it, from ``cfg.network`` and ``cfg.optim``.
+
+    Args:
+        cfg: the run configuration.
+        env: an env of the task (shapes and the action spec).
+        members: the ensemble size (1 for the single-agent baselines).
+        loss_class: :class:`EnsembleSACLoss` or a subclass (KL, IBRL).
+        **loss_kwargs: extra arguments of ``loss_class``.
+    """
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_dim = env.action_spec.shape[-1]
+    spec = unbatched_action_spec(env)
+    network, optim = cfg["network"], cfg["optim"]
+    actor_network = make_actor_network(
+        members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
+    )
+    loss = loss_class(
+        make_ensemble_actor(actor_network, spec),
+        make_ensemble_critic(members, obs_dim, action_dim, tuple(network["critic_hidden"])),
+        members=members,
+        bc_weight=float(optim.get("bc_weight", 0.0)),
+        action_spec=spec,
+        alpha_init=optim["alpha_init"],
+        loss_function=optim["loss_function"],
+        target_entropy=target_entropy(cfg),
+        **loss_kwargs,
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
+    return actor_network, loss
+
+
 def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """The ensemble, the prior, the BCF policy and the ensemble SAC loss.
 
@@ -36,26 +71,9 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
         env: an environment of the task, for shapes, specs and the prior's constants.
     """
     members = cfg["members"]
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_dim = env.action_spec.shape[-1]
-    unbatched_spec = unbatched_action_spec(env)
-    network = cfg["network"]
-    actor_network = make_actor_network(
-        members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
-    )
+    actor_network, loss = actor_and_sac_loss(cfg, env, members)
     policy = BCFPolicy(EnsembleActor(actor_network, members), make_prior(cfg, env), mode="bcf")
     optim = cfg["optim"]
-    loss = EnsembleSACLoss(
-        make_ensemble_actor(actor_network, unbatched_spec),
-        make_ensemble_critic(members, obs_dim, action_dim, tuple(network["critic_hidden"])),
-        members=members,
-        bc_weight=float(optim.get("bc_weight", 0.0)),
-        action_spec=unbatched_spec,
-        alpha_init=optim["alpha_init"],
-        loss_function=optim["loss_function"],
-        target_entropy=target_entropy(cfg),
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=optim["gamma"])
     return Agent(
         actor_network=actor_network,
         policy=policy,
