@@ -106,3 +106,16 @@ def test_a_study_of_priors_is_grouped_by_folder_and_scored_against_each_groups_o
     assert np.isclose(rows["bcf_p"]["success_gain_over_prior"], 0.25) and rows["bcf_p"]["frames_to_prior_spl"] == 1000
     assert rows["bcf_apf"]["frames_to_prior_spl"] == 1000 and rows["bcf_apf"]["training_failures_mean"] == 2
     assert rows["prior (p)"]["spl_mean"] == 0.2 and rows["prior (apf)"]["spl_mean"] == 0.7
+
+
+def test_bcf_rows_carry_the_policy_alone_on_the_same_final_evaluation(tmp_path):
+    from bcf_trl.compare import find_runs, summarise
+
+    for seed, spl in enumerate((0.6, 0.8)):
+        folder = tmp_path / "bcf" / f"seed{seed}"
+        _fake_run(folder, "apf", seed, {"success_rate": 1.0, "spl": 0.7}, {"success_rate": 1.0, "spl": 0.7})
+        final = json.loads((folder / "eval.json").read_text())
+        final["modes"]["policy"] = {"success_rate": 0.5 + 0.5 * seed, "spl": spl}
+        (folder / "eval.json").write_text(json.dumps(final))
+    row = summarise(find_runs(tmp_path))[0]
+    assert np.isclose(row["policy_alone_success_mean"], 0.75) and np.isclose(row["policy_alone_spl_mean"], 0.7)

@@ -130,6 +130,18 @@ def _prior_name(priors: Sequence[str], name: str) -> str:
     return "prior" if len(priors) == 1 else f"prior ({name})"
 
 
+def _policy_alone(group: Sequence[dict[str, Any]], quality: str) -> dict[str, float | None]:
+    """BCF's policy alone on the same final evaluation (columns only where the deployed controller is another)."""
+    if group[0]["deployed"] == "policy" or any("policy" not in r["eval"]["modes"] for r in group):
+        return {}
+    final = [r["eval"]["modes"]["policy"] for r in group]
+    score = [f.get(quality) for f in final]
+    return {
+        "policy_alone_success_mean": float(np.mean([f["success_rate"] for f in final])),
+        f"policy_alone_{quality}_mean": float(np.mean(score)) if None not in score else None,
+    }
+
+
 def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per label: final score (mean and std over seeds), gain over its prior,
     frames to reach its prior's success rate and quality, training failures (total and per 10k frames)
@@ -157,6 +169,7 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "success_std": float(success.std()),
             f"{quality}_mean": float(np.nanmean(score)) if np.isfinite(score).any() else None,
             f"{quality}_std": float(np.nanstd(score)) if np.isfinite(score).any() else None,
+            **_policy_alone(group, quality),
             "success_gain_over_prior": float(success.mean() - prior_success),
             f"{quality}_gain_over_prior": float(np.nanmean(score) - prior_quality) if np.isfinite(score).any() else None,
             "frames_to_prior_level": frames_to_level(group, "success_rate", prior_success),
