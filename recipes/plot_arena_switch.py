@@ -27,7 +27,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--just-after", type=int, default=500, help="frames after the switch of the 'just after' snapshot")
     parser.add_argument("--episode-seed", type=int, default=0, help="seeded episode whose state the Gaussians are asked in")
-    parser.add_argument("--prior-steps", type=int, default=20, help="steps the prior drives from that episode's start")
+    parser.add_argument("--clearance", type=float, default=0.6, help="m: the state is the first in which the prior, driving from the episode's start, reads an obstacle closer")
+    parser.add_argument("--state-episodes", type=int, default=20, help="episodes whose near-obstacle states are averaged in each panel's last line")
     args = parser.parse_args()
     from bcf_trl.switch_figure import Moment, plot_switch
 
@@ -46,13 +47,13 @@ def main() -> None:
     missing = [n for n in (switch, switch + args.just_after) if n not in by_frames]
     if missing or not snapshots:
         fail(f"{args.bcf_run / 'snapshots'}: no snapshot at frames {missing or [switch]} (train with snapshot_at_frames)")
-    common = dict(episode_seed=args.episode_seed, prior_steps=args.prior_steps)
+    common = dict(episode_seed=args.episode_seed, clearance=args.clearance)
     moments = [
         Moment(f"before the switch ({old}, trained on it)", by_frames[switch], old, **common),
         Moment(f"just after the switch (+{args.just_after} frames in {new})", by_frames[switch + args.just_after], new, **common),
         Moment("after recovery (the last snapshot)", snapshots[-1], new, **common),
     ]
-    summary = plot_switch(args.bcf_run, args.baseline_run, moments, int(switch), args.out)
+    summary = plot_switch(args.bcf_run, args.baseline_run, moments, int(switch), args.out, state_episodes=args.state_episodes)
     args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary))
 

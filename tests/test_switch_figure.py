@@ -48,7 +48,7 @@ def switch_run(tmp_path_factory):
 
 def test_the_figure_and_its_numbers(switch_run, tmp_path) -> None:
     out = tmp_path / "switch.png"
-    command = [sys.executable, str(SCRIPT), str(switch_run), str(switch_run), "--out", str(out), "--just-after", "50", "--prior-steps", "3"]
+    command = [sys.executable, str(SCRIPT), str(switch_run), str(switch_run), "--out", str(out), "--just-after", "50", "--clearance", "1.0", "--state-episodes", "2"]
     proc = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = last_json(proc.stdout)

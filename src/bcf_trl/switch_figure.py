@@ -11,12 +11,15 @@ A BCF run (and a baseline trained the same way) learns in one arena, then at
 - for the linear-velocity command, the prior's, the policy's and the fused
   Gaussian at three moments, each from a deploy file kept during training
   (``snapshot_at_frames``): before the switch in a state of the old arena,
-  just after it and after recovery in one state of the new arena. The densities
-  are in action units: a Gaussian ``N(m, s)`` before the tanh has the density
-  ``N(atanh a; m, s) / (1 - a^2)`` at the command ``a``.
+  just after it and after recovery in one state of the new arena. The Gaussians
+  are drawn where they are fused, before the tanh (``prior_space``); the command
+  sent is ``tanh`` of the fused mean, and :func:`squashed_density` gives a
+  Gaussian's density in action units.
 
-The states are reached by the prior alone from a seeded episode start, so
-that every snapshot is asked about the same situation.
+Each state is the first one in which the prior alone, driving from a seeded
+episode start, has an obstacle within ``clearance`` on its laser: where the
+prior brakes and steers, and the experts are most likely to disagree. Every
+snapshot is asked about the same state of its arena.
 """
 
 from __future__ import annotations
@@ -50,35 +53,58 @@ class Moment:
     snapshot: Path
     arena: str
     episode_seed: int
-    prior_steps: int  # steps the prior drives from the episode's start before the state is taken
+    clearance: float  # m: the state is the first with a laser reading below it
+    max_steps: int = 400  # prior steps to look for it
 
 
-def state_after_prior(arena: str, episode_seed: int, prior_steps: int, deployed: Any) -> dict[str, np.ndarray]:
-    """The sensors after ``prior_steps`` steps of the prior alone from the seeded start of an episode in ``arena``."""
+def state_near_obstacle(arena: str, episode_seed: int, clearance: float, max_steps: int, deployed: Any) -> tuple[dict[str, np.ndarray], int]:
+    """The sensors of the first state with a laser reading below ``clearance``, driving the prior alone
+    from the seeded start of an episode in ``arena``, and the steps it took to get there."""
     env = make_env("nav", arena_file=arena)
     env.set_seed(episode_seed)
     td = env.reset()
-    for _ in range(prior_steps):
+    for step in range(max_steps + 1):
+        if float(td["sensors", "laser"].min()) < clearance:
+            return {name: value.copy() for name, value in frame_sensors(td).items()}, step
         action, _ = deployed.act(frame_sensors(td), mode="prior")
         td["action"] = torch.from_numpy(action)
         td = env.step(td)
         if bool(td["next", "done"]):
-            raise ValueError(f"{arena!r}, episode seed {episode_seed}: the episode ended within {prior_steps} prior steps; take fewer")
+            break
         td = step_mdp(td)
-    return {name: value.copy() for name, value in frame_sensors(td).items()}
+    raise ValueError(f"{arena!r}, episode seed {episode_seed}: the prior never came within {clearance} m of an obstacle; take another episode or clearance")
 
 
 def moment_gaussians(moment: Moment) -> dict[str, tuple[float, float]]:
     """``{prior, policy, fused: (loc, scale)}`` of the linear command before the tanh, from the snapshot at the moment's state."""
     deployed = load(moment.snapshot)
-    sensors = state_after_prior(moment.arena, moment.episode_seed, moment.prior_steps, deployed)
+    sensors, steps = state_near_obstacle(moment.arena, moment.episode_seed, moment.clearance, moment.max_steps, deployed)
     _, info = deployed.act(sensors, mode="bcf")
     return {
+        "state_step": steps,
+        "nearest_laser_m": float(sensors["laser"].min()),
         "prior": (float(info["prior_presquash_loc"][LINEAR]), float(info["prior_presquash_scale"][LINEAR])),
         "policy": (float(info["policy_loc"][LINEAR]), float(info["policy_scale"][LINEAR])),
         "fused": (float(info["loc"][LINEAR]), float(info["scale"][LINEAR])),
         "prior_share": float(info["prior_share"][LINEAR]),
+        "command": float(np.tanh(info["loc"][LINEAR])),
     }
+
+
+def moment_statistics(moment: Moment, episodes: int) -> dict[str, float]:
+    """The linear command's policy std and prior share, averaged over the near-obstacle states of
+    episode seeds ``0 .. episodes - 1`` (those in which the prior comes near an obstacle at all)."""
+    deployed = load(moment.snapshot)
+    stds, shares = [], []
+    for seed in range(episodes):
+        try:
+            sensors, _ = state_near_obstacle(moment.arena, seed, moment.clearance, moment.max_steps, deployed)
+        except ValueError:
+            continue
+        _, info = deployed.act(sensors, mode="bcf")
+        stds.append(float(info["policy_scale"][LINEAR]))
+        shares.append(float(info["prior_share"][LINEAR]))
+    return {"states": len(stds), "policy_std_mean": float(np.mean(stds)) if stds else math.nan, "prior_share_mean": float(np.mean(shares)) if shares else math.nan}
 
 
 def squashed_density(a: np.ndarray, loc: float, scale: float) -> np.ndarray:
@@ -109,7 +135,9 @@ def success_around(rows: Sequence[Mapping[str, float]], mode: str, switch_frames
     }
 
 
-def plot_switch(bcf_run: Path, baseline_run: Path, moments: Sequence[Moment], switch_frames: int, out_png: Path, baseline_name: str = "sac") -> dict[str, Any]:
+def plot_switch(
+    bcf_run: Path, baseline_run: Path, moments: Sequence[Moment], switch_frames: int, out_png: Path, baseline_name: str = "sac", state_episodes: int = 20
+) -> dict[str, Any]:
     """Draws the figure into ``out_png``; returns what it shows as numbers (success, collisions, Gaussians)."""
     bcf_rows, base_rows = read_metrics(bcf_run / "metrics.csv"), read_metrics(baseline_run / "metrics.csv")
     fig = plt.figure(figsize=(15, 8.2))
@@ -131,6 +159,12 @@ def plot_switch(bcf_run: Path, baseline_run: Path, moments: Sequence[Moment], sw
             ax_std.plot(frames, std, label=label)
         frames, counts = _column(rows, "train/collisions")
         ax_coll.step(frames, np.cumsum(counts), where="post", label=label)
+    frames, share = _column(bcf_rows, "train/prior_share")
+    twin = ax_std.twinx()
+    twin.plot(frames, share, color="tab:purple", ls="--", lw=1.2, label="BCF prior share")
+    twin.set_ylim(0, 1)
+    twin.set_ylabel("prior's share of the fused precision (BCF)")
+    twin.legend(fontsize=7, loc="lower right")
     ax_std.set_ylabel("policy std on the collected frames (pre-squash)")
     ax_coll.set_ylabel("collisions during training (cumulative)")
     for ax in (ax_success, ax_std, ax_coll):
@@ -138,16 +172,25 @@ def plot_switch(bcf_run: Path, baseline_run: Path, moments: Sequence[Moment], sw
         ax.set_xlabel("frames")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    a = np.linspace(-0.995, 0.995, 800)
     shown = []
     for index, moment in enumerate(moments):
         ax = fig.add_subplot(grid[1, index])
         gaussians = moment_gaussians(moment)
+        gaussians["over_states"] = over = moment_statistics(moment, state_episodes)
+        lows, highs = zip(*((gaussians[n][0] - 3.5 * gaussians[n][1], gaussians[n][0] + 3.5 * gaussians[n][1]) for n in ("prior", "policy", "fused")))
+        u = np.linspace(min(lows), max(highs), 600)
         for name, colour in (("prior", "tab:blue"), ("policy", "tab:green"), ("fused", "tab:pink")):
             loc, scale = gaussians[name]
-            ax.plot(a, squashed_density(a, loc, scale), color=colour, lw=2 if name == "fused" else 1.4, label=f"{name}: tanh N({loc:.2f}, {scale:.2f})")
-        ax.set_title(f"{moment.title}\n{moment.arena}, {moment.snapshot.stem}, prior share {gaussians['prior_share']:.2f}", fontsize=9)
-        ax.set_xlabel("linear-velocity command (action units)")
+            density = np.exp(-0.5 * ((u - loc) / scale) ** 2) / (scale * math.sqrt(2 * math.pi))
+            ax.plot(u, density, color=colour, lw=2.2 if name == "fused" else 1.4, label=f"{name}: N({loc:.2f}, {scale:.2f})")
+        ax.axvline(math.atanh(0.5), color="grey", lw=0.8, ls=":", label="tanh = 0.5")
+        ax.set_title(
+            f"{moment.title}\n{moment.arena}, {moment.snapshot.stem}: obstacle at {gaussians['nearest_laser_m']:.2f} m (step {gaussians['state_step']}),"
+            f" prior share {gaussians['prior_share']:.2f}\n"
+            f"{over['states']} such states: policy std {over['policy_std_mean']:.2f}, prior share {over['prior_share_mean']:.2f}",
+            fontsize=8,
+        )
+        ax.set_xlabel("linear-velocity command before the tanh (where it is fused)")
         ax.set_ylabel("density")
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
@@ -170,4 +213,4 @@ def plot_switch(bcf_run: Path, baseline_run: Path, moments: Sequence[Moment], sw
     return summary
 
 
-__all__ = ["Moment", "collisions_after", "moment_gaussians", "plot_switch", "squashed_density", "state_after_prior", "success_around"]
+__all__ = ["Moment", "collisions_after", "moment_gaussians", "plot_switch", "squashed_density", "moment_statistics", "state_near_obstacle", "success_around"]
