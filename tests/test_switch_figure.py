@@ -1,4 +1,4 @@
-"""recipes/plot_arena_switch.py on a tiny arena-switch run: the figure, its numbers, and the tanh-Gaussian density."""
+"""recipes/plot_arena_switch.py on a tiny arena-switch run: the figure and its numbers."""
 
 from __future__ import annotations
 
@@ -8,33 +8,15 @@ import math
 import subprocess
 import sys
 
-import numpy as np
 import pytest
-import torch
 import yaml
 
-from bcf_trl.switch_figure import squashed_density
 from bcf_trl.training import Trainer
 from conftest import compose_config
 from test_arena_switch import SWITCH
 from test_recipes import REPO, last_json
 
 SCRIPT = REPO / "recipes" / "plot_arena_switch.py"
-
-
-def test_the_squashed_density_is_that_of_tanh_of_gaussian_samples() -> None:
-    a = np.linspace(-0.999, 0.999, 20001)
-    for loc, scale in ((0.3, 0.5), (-1.2, 0.8), (0.0, 2.0)):
-        density = squashed_density(a, loc, scale)
-        # The mass of |a| <= 0.999 is that of |u| <= atanh(0.999) under N(loc, scale).
-        cdf = lambda u: 0.5 * (1 + math.erf((u - loc) / (scale * math.sqrt(2))))  # noqa: E731
-        assert abs(np.trapezoid(density, a) - (cdf(math.atanh(0.999)) - cdf(-math.atanh(0.999)))) < 1e-3
-        samples = torch.tanh(torch.randn(400_000, generator=torch.Generator().manual_seed(0), dtype=torch.float64) * scale + loc).numpy()
-        edges = np.linspace(-0.9, 0.9, 19)
-        histogram = np.histogram(samples, bins=edges)[0] / (len(samples) * np.diff(edges))
-        centres = 0.5 * (edges[1:] + edges[:-1])
-        mean_density = np.array([squashed_density(np.linspace(lo, hi, 101), loc, scale).mean() for lo, hi in zip(edges[:-1], edges[1:])])
-        assert np.allclose(histogram, mean_density, rtol=0.03, atol=0.005), (loc, scale, centres)
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +38,7 @@ def test_the_figure_and_its_numbers(switch_run, tmp_path) -> None:
     assert [m["arena"] for m in summary["moments"]] == ["simple", "office", "office"]
     assert [m["snapshot"].rsplit("/", 1)[1] for m in summary["moments"]] == ["frames_275.pt", "frames_325.pt", "frames_600.pt"]
     for moment in summary["moments"]:
+        assert moment["nearest_laser_m"] < 1.0 and moment["over_states"]["states"] <= 2
         # The fused Gaussian is the product of the prior's and the policy's (closed form).
         (m1, s1), (m2, s2), (m, s) = moment["prior"], moment["policy"], moment["fused"]
         precision = 1 / s1**2 + 1 / s2**2

@@ -13,8 +13,7 @@ A BCF run (and a baseline trained the same way) learns in one arena, then at
   (``snapshot_at_frames``): before the switch in a state of the old arena,
   just after it and after recovery in one state of the new arena. The Gaussians
   are drawn where they are fused, before the tanh (``prior_space``); the command
-  sent is ``tanh`` of the fused mean, and :func:`squashed_density` gives a
-  Gaussian's density in action units.
+  sent is ``tanh`` of the fused mean.
 
 Each state is the first one in which the prior alone, driving from a seeded
 episode start, has an obstacle within ``clearance`` on its laser: where the
@@ -75,8 +74,13 @@ def state_near_obstacle(arena: str, episode_seed: int, clearance: float, max_ste
     raise ValueError(f"{arena!r}, episode seed {episode_seed}: the prior never came within {clearance} m of an obstacle; take another episode or clearance")
 
 
-def moment_gaussians(moment: Moment) -> dict[str, tuple[float, float]]:
-    """``{prior, policy, fused: (loc, scale)}`` of the linear command before the tanh, from the snapshot at the moment's state."""
+def moment_gaussians(moment: Moment) -> dict[str, Any]:
+    """The snapshot's Gaussians of the linear command before the tanh in the moment's state.
+
+    Returns:
+        ``prior``, ``policy``, ``fused`` as ``(loc, scale)``; ``prior_share``; ``command`` (the fused
+        mean's tanh); ``state_step`` and ``nearest_laser_m`` (where the state is).
+    """
     deployed = load(moment.snapshot)
     sensors, steps = state_near_obstacle(moment.arena, moment.episode_seed, moment.clearance, moment.max_steps, deployed)
     _, info = deployed.act(sensors, mode="bcf")
@@ -107,15 +111,10 @@ def moment_statistics(moment: Moment, episodes: int) -> dict[str, float]:
     return {"states": len(stds), "policy_std_mean": float(np.mean(stds)) if stds else math.nan, "prior_share_mean": float(np.mean(shares)) if shares else math.nan}
 
 
-def squashed_density(a: np.ndarray, loc: float, scale: float) -> np.ndarray:
-    """Density at the command ``a`` in (-1, 1) of ``tanh(u)``, ``u ~ N(loc, scale)``."""
-    u = np.arctanh(a)
-    return np.exp(-0.5 * ((u - loc) / scale) ** 2) / (scale * math.sqrt(2 * math.pi)) / (1 - a**2)
-
-
 def _column(rows: Sequence[Mapping[str, float]], key: str) -> tuple[np.ndarray, np.ndarray]:
-    points = [(r["frames"], r[key]) for r in rows if key in r and not math.isnan(r[key])]
-    return (np.array(v, dtype=float) for v in zip(*points)) if points else (np.zeros(0), np.zeros(0))  # type: ignore[return-value]
+    """``(frames, values)`` of the rows that logged ``key``."""
+    points = np.array([(r["frames"], r[key]) for r in rows if key in r and not math.isnan(r[key])], dtype=float).reshape(-1, 2)
+    return points[:, 0], points[:, 1]
 
 
 def collisions_after(rows: Sequence[Mapping[str, float]], switch_frames: int) -> tuple[float, float]:
@@ -213,4 +212,4 @@ def plot_switch(
     return summary
 
 
-__all__ = ["Moment", "collisions_after", "moment_gaussians", "plot_switch", "squashed_density", "moment_statistics", "state_near_obstacle", "success_around"]
+__all__ = ["Moment", "collisions_after", "moment_gaussians", "plot_switch", "moment_statistics", "state_near_obstacle", "success_around"]
