@@ -150,7 +150,6 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     quality = QUALITY[env]
     rows = []
     for label, group in _groups(runs).items():
-        algo = label
         # The prior's level on the same evaluation episodes as the group's own runs.
         prior_success, prior_quality = prior_level(group, "success_rate"), prior_level(group, quality)
         final = [r["eval"]["modes"][r["deployed"]] for r in group]
@@ -160,7 +159,7 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         trained = np.array([float(r["eval"]["frames"]) for r in group])
         fps = [next((row["time/frames_per_s"] for row in reversed(r["rows"]) if not math.isnan(row.get("time/frames_per_s", math.nan))), math.nan) for r in group]
         rows.append({
-            "algo": algo,
+            "algo": label,  # the folder's name: the algorithm's in compare.py's layout
             "mode": group[0]["deployed"],
             "prior": group[0]["prior"],
             "seeds": len(group),
