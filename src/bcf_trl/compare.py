@@ -35,10 +35,6 @@ QUALITY = {"nav": "spl", "panda": "manipulability_mean"}
 FAILURES = {"nav": ("train/collisions",), "panda": ("train/collisions", "train/joint_limits")}
 
 
-# Line styles of the priors' levels (black), one per prior in a study of several.
-PRIOR_DASHES = ("--", "-.", (0, (6, 2, 1, 2, 1, 2)), (0, (1, 1)))
-
-
 def load_run(run_dir: Path) -> dict[str, Any]:
     """One run folder: its label (the folder above ``seed<k>``), algorithm, prior, seed, env, metric rows and final evaluation."""
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
@@ -220,11 +216,14 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
                 alone_frames, alone = _seed_curves(group, metric, mode="policy")
                 if alone_frames.size:
                     ax.plot(alone_frames, alone.mean(0), ls=":", marker="x", ms=4, color=colour, label=f"{algo} (policy alone)")
-        for index, name in enumerate(priors):
+        labels = list(_groups(runs))
+        for name in priors:
             level = prior_level([r for r in runs if r["prior"] == name], metric)
             if math.isfinite(level):
-                dashes = PRIOR_DASHES[index % len(PRIOR_DASHES)]
-                ax.axhline(level, color="k", ls=dashes, lw=1.2, alpha=0.8, label=_prior_name(priors, name))
+                # Several priors: each dashed in the colour of the first group that used it.
+                first = next(i for i, r in enumerate(labels) if _groups(runs)[r][0]["prior"] == name)
+                colour = "k" if len(priors) == 1 else f"C{first}"
+                ax.axhline(level, color=colour, ls="--", lw=1.2, alpha=0.8, label=_prior_name(priors, name))
         ax.set_xlabel("frames")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
