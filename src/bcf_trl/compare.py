@@ -201,9 +201,12 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
     (SPL on nav, manipulability on the Panda) against frames, mean +- std over seeds, the prior dashed."""
     env = runs[0]["env"]
     priors = list(dict.fromkeys(r["prior"] for r in runs))
+    groups = _groups(runs)
+    # Several priors: each prior's level dashed in the colour of the first group that used it.
+    prior_colour = {name: "k" if len(priors) == 1 else f"C{next(i for i, g in enumerate(groups.values()) if g[0]['prior'] == name)}" for name in priors}
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, metric in zip(axes, ("success_rate", QUALITY[env])):
-        for index, (algo, group) in enumerate(_groups(runs).items()):
+        for index, (algo, group) in enumerate(groups.items()):
             frames, values = _seed_curves(group, metric)
             if not frames.size:
                 continue
@@ -216,14 +219,10 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
                 alone_frames, alone = _seed_curves(group, metric, mode="policy")
                 if alone_frames.size:
                     ax.plot(alone_frames, alone.mean(0), ls=":", marker="x", ms=4, color=colour, label=f"{algo} (policy alone)")
-        labels = list(_groups(runs))
         for name in priors:
             level = prior_level([r for r in runs if r["prior"] == name], metric)
             if math.isfinite(level):
-                # Several priors: each dashed in the colour of the first group that used it.
-                first = next(i for i, r in enumerate(labels) if _groups(runs)[r][0]["prior"] == name)
-                colour = "k" if len(priors) == 1 else f"C{first}"
-                ax.axhline(level, color=colour, ls="--", lw=1.2, alpha=0.8, label=_prior_name(priors, name))
+                ax.axhline(level, color=prior_colour[name], ls="--", lw=1.2, alpha=0.8, label=_prior_name(priors, name))
         ax.set_xlabel("frames")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
