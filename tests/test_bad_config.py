@@ -64,6 +64,7 @@ BAD_TRAINING = [
     (["eval.modes=[bcf,fused]"], "eval.modes", "unknown deploy mode"),
     (["logger.backend=mlflow"], "logger.backend", "unknown choice"),
     (["network.actor_hidden=[]"], "network.actor_hidden", "empty"),
+    (["network.critic_layer_norm=maybe"], "network.critic_layer_norm", "not a bool"),
     (["seed=-1"], "seed", "range"),
     (["threads=0"], "threads", "range"),
     (["env=mars"], "env", "unknown group choice"),

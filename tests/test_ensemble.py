@@ -6,6 +6,7 @@ from torch import nn
 
 from bcf_trl.ensemble import (
     EnsembleActor,
+    EnsembleLayerNorm,
     EnsembleLinear,
     EnsembleMLP,
     GaussianParamExtractor,
@@ -21,6 +22,47 @@ def test_ensemble_linear_equals_each_members_affine_map():
     for m in range(4):
         expected = nn.functional.linear(x[m], layer.weight[m].T, layer.bias[m, 0])
         torch.testing.assert_close(out[m], expected)
+
+
+def test_ensemble_layer_norm_equals_each_members_torch_layer_norm():
+    torch.manual_seed(0)
+    norm = EnsembleLayerNorm(3, 6)
+    with torch.no_grad():  # away from the identity init, so the affine part is checked too
+        norm.weight.normal_()
+        norm.bias.normal_()
+    for shape in ((3, 5, 6), (3, 2, 4, 6)):
+        x = torch.randn(*shape)
+        out = norm(x)
+        for m in range(3):
+            stock = nn.LayerNorm(6)
+            with torch.no_grad():
+                stock.weight.copy_(norm.weight[m, 0])
+                stock.bias.copy_(norm.bias[m, 0])
+            torch.testing.assert_close(out[m], stock(x[m]))
+
+
+def test_layer_norm_critic_equals_a_stock_linear_layernorm_relu_stack_per_member():
+    torch.manual_seed(1)
+    net = EnsembleMLP(2, 9, 1, (16, 8), layer_norm=True)
+    x = torch.randn(2, 5, 9)
+    out = net(x)
+    linears = [m for m in net.modules() if isinstance(m, EnsembleLinear)]
+    norms = [m for m in net.modules() if isinstance(m, EnsembleLayerNorm)]
+    assert len(norms) == 2
+    for m in range(2):
+        stack = nn.Sequential(
+            nn.Linear(9, 16), nn.LayerNorm(16), nn.ReLU(), nn.Linear(16, 8), nn.LayerNorm(8), nn.ReLU(), nn.Linear(8, 1)
+        )
+        with torch.no_grad():
+            for stock, ours in zip([stack[0], stack[3], stack[6]], linears):
+                stock.weight.copy_(ours.weight[m].T)
+                stock.bias.copy_(ours.bias[m, 0])
+            for stock, ours in zip([stack[1], stack[4]], norms):
+                stock.weight.copy_(ours.weight[m, 0])
+                stock.bias.copy_(ours.bias[m, 0])
+        torch.testing.assert_close(out[m], stack(x[m]))
+    # Without the option the network is the plain ReLU stack it always was.
+    assert not any(isinstance(m, EnsembleLayerNorm) for m in EnsembleMLP(2, 9, 1, (16, 8)).modules())
 
 
 def test_ensemble_actor_mixture_equals_members_evaluated_one_by_one():

@@ -30,6 +30,8 @@ network:
   actor_hidden: [256, 256]
   critic_hidden: [256, 256]
   prior_fn_scale: null     # randomized prior functions: scale of a fixed random net per member
+  critic_layer_norm: false # LayerNorm in every hidden layer of the critics (bounds Q's extrapolation;
+                           # the reacher's critics diverge without it, docs/RESULTS.md)
 
 optim:
   batch_size: 100          # per member: each update draws [members, batch_size]

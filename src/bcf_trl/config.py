@@ -95,6 +95,10 @@ def validate_task(cfg: Mapping[str, Any]) -> None:
             raise ConfigError(f"{field}: must be a non-empty list of positive integers, got {hidden!r}")
     if _get(cfg, "network.prior_fn_scale") is not None:
         _number(cfg, "network.prior_fn_scale", 0.0)
+    # Optional: configurations written before the option existed leave it out (false).
+    layer_norm = (cfg.get("network") or {}).get("critic_layer_norm", False)
+    if not isinstance(layer_norm, bool):
+        raise ConfigError(f"network.critic_layer_norm: must be true or false, got {layer_norm!r}")
 
 
 def validate_training(cfg: Mapping[str, Any]) -> None:

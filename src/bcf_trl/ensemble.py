@@ -51,6 +51,32 @@ class EnsembleLinear(nn.Module):
         return f"members={self.members}, in_features={self.in_features}, out_features={self.out_features}"
 
 
+class EnsembleLayerNorm(nn.Module):
+    """``M`` independent ``nn.LayerNorm(features)``: normalised over the last dim, each member its own affine.
+
+    Initialised like ``nn.LayerNorm`` (weight 1, bias 0), so an ensemble of one
+    is a drop-in ``nn.LayerNorm`` (``tests/test_ensemble.py``).
+    """
+
+    def __init__(self, members: int, features: int, eps: float = 1e-5) -> None:
+        super().__init__()
+        self.members = members
+        self.features = features
+        self.eps = eps
+        self.weight = nn.Parameter(torch.ones(members, 1, features))
+        self.bias = nn.Parameter(torch.zeros(members, 1, features))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        normed = nn.functional.layer_norm(x, (self.features,), eps=self.eps)
+        if x.dim() == 3:
+            return torch.addcmul(self.bias, normed, self.weight)
+        view = (self.members, *([1] * (x.dim() - 2)), self.features)
+        return torch.addcmul(self.bias.reshape(view), normed, self.weight.reshape(view))
+
+    def extra_repr(self) -> str:
+        return f"members={self.members}, features={self.features}, eps={self.eps}"
+
+
 class EnsembleMLP(nn.Module):
     """An ensemble of ``M`` MLPs with ReLU hidden layers.
 
@@ -58,20 +84,35 @@ class EnsembleMLP(nn.Module):
         members: ``M``.
         in_features, out_features: input and output sizes.
         hidden: hidden layer widths, e.g. ``(256, 256)``.
+        layer_norm: a per-member LayerNorm after every hidden linear layer, before
+            its ReLU. On a critic it bounds how far Q can extrapolate to actions
+            the buffer never held (Ball et al., 2023, "Efficient online RL with
+            offline data"), which is what diverges on the reacher (docs/RESULTS.md).
     """
 
-    def __init__(self, members: int, in_features: int, out_features: int, hidden: Sequence[int] = (256, 256)) -> None:
+    def __init__(
+        self,
+        members: int,
+        in_features: int,
+        out_features: int,
+        hidden: Sequence[int] = (256, 256),
+        layer_norm: bool = False,
+    ) -> None:
         super().__init__()
         sizes = [in_features, *hidden, out_features]
         layers: list[nn.Module] = []
         for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
             layers.append(EnsembleLinear(members, fan_in, fan_out))
             if i < len(sizes) - 2:
+                if layer_norm:
+                    layers.append(EnsembleLayerNorm(members, fan_out))
                 layers.append(nn.ReLU())
         self.layers = nn.Sequential(*layers)
         self.members = members
-        # The same modules, for forward (a tuple: not registered a second time).
+        # The same modules, for forward (tuples: not registered a second time).
         self._linears = tuple(layer for layer in layers if isinstance(layer, EnsembleLinear))
+        norms = tuple(layer for layer in layers if isinstance(layer, EnsembleLayerNorm))
+        self._norms: tuple[EnsembleLayerNorm | None, ...] = norms if layer_norm else (None,) * len(hidden)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         x = inputs[0] if len(inputs) == 1 else torch.cat(inputs, dim=-1)
@@ -79,8 +120,11 @@ class EnsembleMLP(nn.Module):
         # machinery: a third of the network's time for one observation
         # (benchmarks/deploy_act.py). Module hooks on the layers are not run.
         *hidden, last = self._linears
-        for linear in hidden:
-            x = torch.relu(linear.forward(x))
+        for linear, norm in zip(hidden, self._norms):
+            x = linear.forward(x)
+            if norm is not None:
+                x = norm.forward(x)
+            x = torch.relu(x)
         return last.forward(x)
 
 
@@ -189,13 +233,15 @@ def make_ensemble_critic(
     action_dim: int,
     hidden: Sequence[int] = (256, 256),
     observation_key: str = "observation",
+    layer_norm: bool = False,
 ) -> ValueOperator:
     """Member-wise Q networks ``Q_m(s, a)``: ``[M, B, obs] x [M, B, act] -> [M, B, 1]``.
 
-    The loss stacks two copies (twin critics) and their targets.
+    The loss stacks two copies (twin critics) and their targets. ``layer_norm``:
+    see :class:`EnsembleMLP`.
     """
     return ValueOperator(
-        EnsembleMLP(members, obs_dim + action_dim, 1, hidden),
+        EnsembleMLP(members, obs_dim + action_dim, 1, hidden, layer_norm=layer_norm),
         in_keys=[observation_key, "action"],
         out_keys=["state_action_value"],
     )

@@ -50,7 +50,9 @@ def actor_and_sac_loss(
     )
     loss = loss_class(
         make_ensemble_actor(actor_network, spec),
-        make_ensemble_critic(members, obs_dim, action_dim, tuple(network["critic_hidden"])),
+        make_ensemble_critic(
+            members, obs_dim, action_dim, tuple(network["critic_hidden"]), layer_norm=bool(network.get("critic_layer_norm", False))
+        ),
         members=members,
         bc_weight=float(optim.get("bc_weight", 0.0)),
         action_spec=spec,
