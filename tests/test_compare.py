@@ -119,3 +119,22 @@ def test_bcf_rows_carry_the_policy_alone_on_the_same_final_evaluation(tmp_path):
         (folder / "eval.json").write_text(json.dumps(final))
     row = summarise(find_runs(tmp_path))[0]
     assert np.isclose(row["policy_alone_success_mean"], 0.75) and np.isclose(row["policy_alone_spl_mean"], 0.7)
+
+
+def test_a_reference_controller_gets_its_own_row_and_the_ratio_to_the_prior_is_the_means_ratio(tmp_path):
+    from bcf_trl.compare import find_runs, summarise, write_comparison
+
+    for seed, spl in enumerate((0.6, 1.0)):
+        _fake_run(tmp_path / "bcf" / f"seed{seed}", "apf", seed, {"success_rate": 1.0, "spl": spl}, {"success_rate": 1.0, "spl": 0.4})
+    reference = {"env": "nav", "modes": {"prior": {"success_rate": 0.9, "spl": 0.5}}}
+    rows = {row["algo"]: row for row in summarise(find_runs(tmp_path), {"planner": reference})}
+    assert np.isclose(rows["bcf"]["spl_relative_to_prior"], 0.8 / 0.4)
+    assert rows["planner"]["mode"] == "reference" and rows["planner"]["spl_mean"] == 0.5 and rows["planner"]["success_mean"] == 0.9
+    with pytest.raises(ValueError, match="one mode"):
+        summarise(find_runs(tmp_path), {"two": {"env": "nav", "modes": {"a": {}, "b": {}}}})
+    # Through the files: a reference of another task is left out of this task's table.
+    (tmp_path / "ref_nav.json").write_text(json.dumps(reference))
+    (tmp_path / "ref_panda.json").write_text(json.dumps({**reference, "env": "panda"}))
+    written = write_comparison(tmp_path, tmp_path / "out", {"planner": tmp_path / "ref_nav.json", "arm": tmp_path / "ref_panda.json"})
+    table = json.loads(written["nav"]["json"].read_text())
+    assert [row["algo"] for row in table] == ["bcf", "prior", "planner"]

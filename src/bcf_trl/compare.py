@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -138,10 +138,20 @@ def _policy_alone(group: Sequence[dict[str, Any]], quality: str) -> dict[str, fl
     }
 
 
-def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per label: final score (mean and std over seeds), gain over its prior,
+def reference_level(result: Mapping[str, Any], metric: str) -> float:
+    """A reference controller's score: ``metric`` of the one mode in its ``eval.json`` (``recipes/evaluate.py``)."""
+    modes = result["modes"]
+    if len(modes) != 1:
+        raise ValueError(f"reference: expected the evaluation of one controller (one mode), got modes {sorted(modes)}")
+    value = next(iter(modes.values())).get(metric)
+    return math.nan if value is None else float(value)
+
+
+def summarise(runs: Sequence[dict[str, Any]], references: Mapping[str, Mapping[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """One row per label: final score (mean and std over seeds), gain over its prior (difference and ratio),
     frames to reach its prior's success rate and quality, training failures (total and per 10k frames)
-    and frames/s; then one row per prior (``prior``, or ``prior (<name>)`` when the groups' priors differ)."""
+    and frames/s; then one row per prior (``prior``, or ``prior (<name>)`` when the groups' priors differ),
+    and one per reference controller (``references``: name -> its ``eval.json``, on the same episodes)."""
     env = runs[0]["env"]
     quality = QUALITY[env]
     rows = []
@@ -167,6 +177,9 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             **_policy_alone(group, quality),
             "success_gain_over_prior": float(success.mean() - prior_success),
             f"{quality}_gain_over_prior": float(np.nanmean(score) - prior_quality) if np.isfinite(score).any() else None,
+            f"{quality}_relative_to_prior": (
+                float(np.nanmean(score) / prior_quality) if np.isfinite(score).any() and prior_quality > 0 else None
+            ),
             "frames_to_prior_level": frames_to_level(group, "success_rate", prior_success),
             f"frames_to_prior_{quality}": frames_to_level(group, quality, prior_quality),
             "training_failures_mean": float(np.mean(failures)),
@@ -179,6 +192,9 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         group = [r for r in runs if r["prior"] == name]
         rows.append({"algo": _prior_name(priors, name), "mode": "prior", "prior": name,
                      "success_mean": prior_level(group, "success_rate"), f"{quality}_mean": prior_level(group, quality)})
+    for name, result in (references or {}).items():
+        rows.append({"algo": name, "mode": "reference", "prior": None,
+                     "success_mean": reference_level(result, "success_rate"), f"{quality}_mean": reference_level(result, quality)})
     return rows
 
 
@@ -196,9 +212,12 @@ def format_markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path:
+def plot_comparison(
+    runs: Sequence[dict[str, Any]], out_png: str | Path, references: Mapping[str, Mapping[str, Any]] | None = None
+) -> Path:
     """Learning curves of the deployed controllers: success rate and the task's quality metric
-    (SPL on nav, manipulability on the Panda) against frames, mean +- std over seeds, the prior dashed."""
+    (SPL on nav, manipulability on the Panda) against frames, mean +- std over seeds, the prior dashed,
+    and each reference controller (name -> its ``eval.json``) dash-dotted."""
     env = runs[0]["env"]
     priors = list(dict.fromkeys(r["prior"] for r in runs))
     groups = _groups(runs)
@@ -223,6 +242,10 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
             level = prior_level([r for r in runs if r["prior"] == name], metric)
             if math.isfinite(level):
                 ax.axhline(level, color=prior_colour[name], ls="--", lw=1.2, alpha=0.8, label=_prior_name(priors, name))
+        for index, (name, result) in enumerate((references or {}).items()):
+            level = reference_level(result, metric)
+            if math.isfinite(level):
+                ax.axhline(level, color=f"C{len(groups) + index}", ls="-.", lw=1.2, alpha=0.8, label=f"{name} (reference)")
         ax.set_xlabel("frames")
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
@@ -236,8 +259,16 @@ def plot_comparison(runs: Sequence[dict[str, Any]], out_png: str | Path) -> Path
     return out_png
 
 
-def write_comparison(root: str | Path, out_dir: str | Path | None = None) -> dict[str, dict[str, Path]]:
-    """Per env under ``root``: ``compare_<env>.png``, ``compare_<env>.md`` and ``compare_<env>.json`` in ``out_dir`` (default ``root``)."""
+def write_comparison(
+    root: str | Path, out_dir: str | Path | None = None, references: Mapping[str, str | Path] | None = None
+) -> dict[str, dict[str, Path]]:
+    """Per env under ``root``: ``compare_<env>.png``, ``compare_<env>.md`` and ``compare_<env>.json`` in ``out_dir`` (default ``root``).
+
+    ``references``: name -> the ``eval.json`` of a controller evaluated on the runs' evaluation
+    episodes (``recipes/evaluate.py ... seed=<eval.seed> episodes=<eval.episodes>``), for a task
+    whose env the file names; drawn and tabulated beside the prior.
+    """
+    loaded = {name: json.loads(Path(path).read_text()) for name, path in (references or {}).items()}
     runs = find_runs(root)
     if not runs:
         raise FileNotFoundError(f"no finished run folder (with eval.json) under {str(root)!r}")
@@ -246,11 +277,12 @@ def write_comparison(root: str | Path, out_dir: str | Path | None = None) -> dic
     written = {}
     for env in dict.fromkeys(r["env"] for r in runs):
         group = [r for r in runs if r["env"] == env]
-        rows = summarise(group)
+        own = {name: result for name, result in loaded.items() if result.get("env") == env}
+        rows = summarise(group, own)
         (out_dir / f"compare_{env}.json").write_text(json.dumps(rows, indent=2))
         (out_dir / f"compare_{env}.md").write_text(format_markdown(rows) + "\n")
         written[env] = {
-            "figure": plot_comparison(group, out_dir / f"compare_{env}.png"),
+            "figure": plot_comparison(group, out_dir / f"compare_{env}.png", own),
             "table": out_dir / f"compare_{env}.md",
             "json": out_dir / f"compare_{env}.json",
         }
