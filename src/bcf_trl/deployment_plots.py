@@ -153,9 +153,12 @@ def plot_nav_episode(env: Any, rollouts: Mapping[str, TensorDictBase], episode: 
     return path
 
 
-def plot_panda_goal(env: Any, rollouts: Mapping[str, TensorDictBase], episode: int, path: Path) -> Path:
-    """Manipulability of each mode and the BCF policy's std over time for one goal."""
-    fig, (ax_m, ax_s) = plt.subplots(1, 2, figsize=(12, 4))
+def draw_panda_goal(ax_m: Any, ax_s: Any, env: Any, rollouts: Mapping[str, TensorDictBase], episode: int) -> np.ndarray | None:
+    """Draws one goal's manipulability per mode on ``ax_m`` and the BCF policy's std and prior share on ``ax_s``.
+
+    Returns:
+        The goal position (base frame, m), or None without rollouts.
+    """
     dt = float(env.control_dt)
     goal = None
     for mode, rollout in rollouts.items():
@@ -198,8 +201,19 @@ def plot_panda_goal(env: Any, rollouts: Mapping[str, TensorDictBase], episode: i
         ax_s.set_title("no policy rollout")
     ax_s.set_xlabel("time [s]")
     ax_s.grid(alpha=0.3)
-    goal_text = "" if goal is None else f" at ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}) m"
-    fig.suptitle(f"goal {episode}{goal_text}")
+    return goal
+
+
+def goal_text(goal: np.ndarray | None) -> str:
+    """`` at (x, y, z) m`` for a figure title, or nothing."""
+    return "" if goal is None else f" at ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}) m"
+
+
+def plot_panda_goal(env: Any, rollouts: Mapping[str, TensorDictBase], episode: int, path: Path) -> Path:
+    """Manipulability of each mode and the BCF policy's std over time for one goal."""
+    fig, (ax_m, ax_s) = plt.subplots(1, 2, figsize=(12, 4))
+    goal = draw_panda_goal(ax_m, ax_s, env, rollouts, episode)
+    fig.suptitle(f"goal {episode}{goal_text(goal)}")
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -240,4 +254,6 @@ def plot_deployment(env: Any, policy: Any, rollouts: Mapping[str, TensorDictBase
     return paths
 
 
-__all__ = ["episode_end", "plot_deployment", "plot_nav_episode", "plot_panda_goal", "policy_std", "step_gaussians"]
+__all__ = [
+    "draw_panda_goal", "episode_end", "goal_text", "plot_deployment", "plot_nav_episode", "plot_panda_goal", "policy_std", "step_gaussians",
+]

@@ -32,23 +32,35 @@ def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
     return agent_cfg, state
 
 
-def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
-    """Evaluates the requested deploy modes and writes ``eval.json`` (figures with ``plot``, GIFs with ``video``)."""
+def prepare_evaluation(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], Any, Any, list[str]]:
+    """The agent of an evaluation configuration, on one batched world per episode.
+
+    Returns:
+        ``(agent_cfg, env, agent, modes)``: the configuration the agent was built from
+        (the checkpoint's, with the caller's ``env``), the env, the agent with its
+        trained weights (none for ``algo=prior``) and the deploy modes to evaluate.
+    """
     validate_evaluation(cfg)
-    episodes, seed = cfg["episodes"], cfg["seed"]
     torch.set_num_threads(int(cfg.get("threads", 1)))
     agent_cfg, state = _eval_config(cfg)
     algorithm = get_algorithm(agent_cfg["algo"]["name"])
-    modes = cfg.get("modes") or ["prior", *(m for m in algorithm.modes if m != "prior")]
+    modes = list(cfg.get("modes") or ["prior", *(m for m in algorithm.modes if m != "prior")])
     if state is None and modes != ["prior"]:
         raise ConfigError("modes: algo=prior evaluates only the prior; pass a checkpoint for policy and bcf")
     if state is not None:
         validate_modes(modes, "modes", algorithm.modes, algorithm.name)
-    env = make_task_env(agent_cfg, episodes)
+    env = make_task_env(agent_cfg, cfg["episodes"])
     agent = make_agent(agent_cfg, env)
     if state is not None:
         load_agent_weights(agent, state, cfg["checkpoint"], optimiser=False)
         agent.tell_frames(int(state["frames"]))  # schedules (MCF's gate) at the checkpoint's frame count
+    return agent_cfg, env, agent, modes
+
+
+def run_evaluation(cfg: Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
+    """Evaluates the requested deploy modes and writes ``eval.json`` (figures with ``plot``, GIFs with ``video``)."""
+    agent_cfg, env, agent, modes = prepare_evaluation(cfg)
+    episodes, seed = cfg["episodes"], cfg["seed"]
     if cfg.get("video"):
         from bcf_trl.video import check_video_options, require_renderer
 

@@ -1,0 +1,62 @@
+"""recipes/plot_panda_goals.py on a tiny BCF reacher: the figure, and its numbers against recipes/evaluate.py."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from bcf_trl.training import Trainer
+from conftest import compose_config
+from test_recipes import REPO, last_json
+
+SCRIPT = REPO / "recipes" / "plot_panda_goals.py"
+TINY = ["env=panda", "members=2", "mc_samples=4", "network.actor_hidden=[16,16]", "network.critic_hidden=[16,16]",
+        "collector.total_frames=200", "optim.warmup_frames=100", "eval.every_frames=200", "eval.episodes=1",
+        "eval.critic_diagnostics=false", "checkpoint_every=200", "progress=false", "plot=false"]
+
+
+@pytest.fixture(scope="module")
+def panda_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("panda_bcf")
+    cfg = compose_config(*TINY)
+    Trainer(cfg, run_dir).train()
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))
+    return run_dir
+
+
+def test_each_goals_numbers_are_those_of_an_ordinary_evaluation_of_that_episode(panda_run, tmp_path) -> None:
+    out = tmp_path / "goals.png"
+    checkpoint = panda_run / "checkpoint.pt"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--checkpoint", str(checkpoint), "--sets", "train", "behind", "--seed", "3", "--out", str(out)],
+                          capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = last_json(proc.stdout)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and json.loads(out.with_suffix(".json").read_text()) == summary
+    for condition, region in (("train", []), ("behind", ["env.goal_region.x=[-0.6,-0.3]"])):
+        goal = summary["goals"][condition]
+        # The goal lies in its region: x in the training box, or behind the robot.
+        assert (0.3 <= goal["goal"][0] <= 0.6) if condition == "train" else (-0.6 <= goal["goal"][0] <= -0.3)
+        run_dir = tmp_path / f"eval_{condition}"
+        evaluation = subprocess.run(
+            [sys.executable, str(REPO / "recipes" / "evaluate.py"), "env=panda", f"checkpoint={checkpoint}", "episodes=1", "seed=3",
+             "modes=[prior,policy,bcf]", f"hydra.run.dir={run_dir}", *region],
+            capture_output=True, text=True, cwd=REPO, timeout=600,
+        )
+        assert evaluation.returncode == 0, evaluation.stderr[-3000:]
+        modes = json.loads((run_dir / "eval.json").read_text())["modes"]
+        for mode in ("prior", "policy", "bcf"):
+            assert math.isclose(goal[mode]["manipulability_mean"], modes[mode]["manipulability_mean"], rel_tol=1e-5)
+            assert (goal[mode]["reached_at_end"] and not goal[mode]["failed"]) == bool(modes[mode]["success_rate"])
+        assert math.isclose(goal["bcf"]["prior_share_mean"], modes["bcf"]["prior_share_mean"], rel_tol=1e-4)
+        assert 0.0 < goal["bcf"]["prior_share_mean"] < 1.0 and goal["bcf"]["policy_std_mean"] > 0.0
+
+
+def test_a_missing_checkpoint_is_one_line(tmp_path) -> None:
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.png")],
+                          capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip().endswith(f"--checkpoint: no file {str(tmp_path / 'none.pt')!r}")
