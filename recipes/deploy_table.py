@@ -2,6 +2,8 @@
 
     python recipes/deploy_table.py --env nav --runs results/nav --algos bcf sac residual kl corerl mcf ibrl \
         --seeds 0 1 2 --episodes 50 --seed 0 --out results/nav/deployment
+    python recipes/deploy_table.py --env panda --runs results/panda --algos bcf sac ... --references mmc \
+        --seeds 0 1 2 --episodes 50 --seed 0 --out results/panda/deployment
 
 For each algorithm and seed, the controller is ``RUNS/<algo>/seed<k>/policy.pt``
 (the deploy file of ``recipes/export.py``; ``checkpoint.pt`` where there is none),
@@ -9,7 +11,8 @@ evaluated on each condition set (nav: ``train``, the five training arenas, and
 ``unseen``, corridors / forest / office; panda: ``train`` and goal regions the
 training region excludes) with ``EPISODES`` seeded episodes, into
 ``OUT/<algo>/seed<k>/<set>/eval.json``; the prior once per set into
-``OUT/prior/<set>/``. An evaluation already on disk is not repeated, so several
+``OUT/prior/<set>/``, and each ``--references`` controller (another prior of the
+task, e.g. ``mmc``) once per set into ``OUT/prior_<name>/<set>/``. An evaluation already on disk is not repeated, so several
 calls with different ``--algos`` can share the work. Then ``OUT/deployment.md``
 and ``OUT/deployment.json`` are written from every evaluation under OUT; the
 last line of stdout is the table as JSON.
@@ -47,6 +50,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     parser.add_argument("--no-prior", action="store_true", help="skip the prior's evaluations")
+    parser.add_argument("--references", nargs="*", default=[], metavar="PRIOR",
+                        help="other controllers of the task evaluated as reference rows (e.g. mmc on panda), into OUT/prior_<name>/")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 
@@ -58,13 +63,19 @@ def main(argv: list[str] | None = None) -> None:
             condition_overrides(args.env, condition)  # an unknown set fails before any evaluation
         # Every controller file is found before the first evaluation runs.
         files = {(a, s): controller_file(args.runs, a, s) for a in args.algos for s in args.seeds}
-        cells = [("prior", None)] * (not args.no_prior) + list(files)
+        priors: list[tuple[str, str | None]] = [("prior", None)] * (not args.no_prior)
+        priors += [(f"prior_{name}", name) for name in args.references]
         for condition in sets:
-            for algo, seed in cells:
-                folder = args.out / "prior" / condition if algo == "prior" else args.out / algo / f"seed{seed}" / condition
+            for folder_name, prior in priors:
+                folder = args.out / folder_name / condition
+                if not (folder / "eval.json").is_file():
+                    print(f"{folder_name} {condition}", flush=True)
+                    evaluate_cell(CONFIG_DIR, args.env, "prior", None, condition, args.episodes, args.seed, folder, prior=prior)
+            for algo, seed in files:
+                folder = args.out / algo / f"seed{seed}" / condition
                 if (folder / "eval.json").is_file():
                     continue
-                checkpoint = files.get((algo, seed))
+                checkpoint = files[(algo, seed)]
                 print(f"{algo} seed {seed} {condition}: {checkpoint}", flush=True)
                 evaluate_cell(CONFIG_DIR, args.env, algo, checkpoint, condition, args.episodes, args.seed, folder)
         written = write_tables(args.out)

@@ -84,3 +84,19 @@ def test_the_prior_on_the_unseen_arenas(tmp_path, capsys):
     unseen = json.loads((tmp_path / "out" / "prior" / "unseen" / "eval.json").read_text())["modes"]["prior"]
     assert train["episodes"] == unseen["episodes"] == 2 and train["spl"] != unseen["spl"]
     assert np.isclose(rows["unseen"]["spl_mean"], unseen["spl"]) and rows["unseen"]["seeds"] == 1
+
+
+def test_a_reference_controller_is_evaluated_with_its_own_prior_and_follows_the_prior(tmp_path, capsys):
+    """--references mmc on panda: prior_mmc/<set>/ holds MMC's own evaluation, on the same goals as RRMC's."""
+    out = tmp_path / "out"
+    code, stdout, err = _recipe(capsys, "--env", "panda", "--runs", str(tmp_path), "--sets", "train", "--episodes", "2",
+                                "--references", "mmc", "--out", str(out))
+    assert code == 0, err[-2000:]
+    rrmc = json.loads((out / "prior" / "train" / "eval.json").read_text())
+    mmc = json.loads((out / "prior_mmc" / "train" / "eval.json").read_text())
+    assert rrmc["prior"] == "rrmc" and mmc["prior"] == "mmc"
+    assert mmc["modes"]["prior"]["manipulability_mean"] != rrmc["modes"]["prior"]["manipulability_mean"]
+    rows = last_json(stdout)
+    assert [(r["algo"], r["mode"]) for r in rows] == [("prior", "prior"), ("prior_mmc", "prior")]
+    assert np.isclose(rows[1]["manipulability_mean_mean"], mmc["modes"]["prior"]["manipulability_mean"])
+    assert "| mmc (reference) | 1 |" in (out / "deployment.md").read_text()

@@ -70,6 +70,7 @@ def evaluate_cell(
     episodes: int,
     seed: int,
     out_dir: str | Path,
+    prior: str | None = None,
 ) -> dict[str, Any]:
     """One evaluation of one controller on one condition set; writes ``out_dir/eval.json``.
 
@@ -82,12 +83,13 @@ def evaluate_cell(
         condition: a condition set of the task (:data:`CONDITION_SETS`).
         episodes, seed: the seeded evaluation episodes.
         out_dir: the folder of the evaluation.
+        prior: with ``algo="prior"``, which controller (``prior=<name>``); None: the task's default prior.
 
     Returns:
         The evaluation's result (what ``eval.json`` holds).
     """
     if algo == "prior":
-        overrides = [f"env={env}", "algo=prior", "modes=[prior]"]
+        overrides = [f"env={env}", "algo=prior", "modes=[prior]", *([f"prior={prior}"] if prior else [])]
     else:
         # The checkpoint names its algorithm: a folder may be a variant (e.g. ``bcf_m3``, BCF with M = 3).
         trained = load_checkpoint(checkpoint)["config"]["algo"]["name"]
@@ -99,14 +101,15 @@ def evaluate_cell(
 
 
 def read_cells(root: str | Path) -> list[dict[str, Any]]:
-    """Every evaluation under ``root`` laid out as ``<algo>/seed<k>/<set>/eval.json`` or ``prior/<set>/eval.json``."""
+    """Every evaluation under ``root`` laid out as ``<algo>/seed<k>/<set>/eval.json``, ``prior/<set>/eval.json``
+    (the task's prior) or ``prior_<name>/<set>/eval.json`` (another controller, a reference row)."""
     cells = []
     for path in sorted(Path(root).rglob("eval.json")):
         parts = path.relative_to(root).parts
         if len(parts) == 4 and parts[1].startswith("seed"):
             algo, seed, condition = parts[0], int(parts[1][4:]), parts[2]
-        elif len(parts) == 3 and parts[0] == "prior":
-            algo, seed, condition = "prior", None, parts[1]
+        elif len(parts) == 3 and (parts[0] == "prior" or parts[0].startswith("prior_")):
+            algo, seed, condition = parts[0], None, parts[1]
         else:
             continue
         result = json.loads(path.read_text())
@@ -126,8 +129,8 @@ def aggregate(cells: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     env = cells[0]["env"]
     rows = []
     # The prior first, then BCF's modes, then the baselines, as the paper's tables read.
-    order = {"prior": 0, "bcf": 1}
-    cells = sorted(cells, key=lambda c: (order.get(c["algo"], 2), c["algo"]))
+    order = {"prior": 0, "bcf": 2}
+    cells = sorted(cells, key=lambda c: (order.get(c["algo"], 1 if c["algo"].startswith("prior_") else 3), c["algo"]))
     sets = list(dict.fromkeys(c["set"] for c in cells))
     keys = sorted(dict.fromkeys((c["set"], c["algo"], mode) for c in cells for mode in c["modes"]), key=lambda k: sets.index(k[0]))
     for condition, algo, mode in keys:
@@ -142,6 +145,15 @@ def aggregate(cells: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def row_name(algo: str, mode: str) -> str:
+    """A table row's controller: ``prior``, ``<name> (reference)`` for ``prior_<name>``, else ``<algo> (<mode>)``."""
+    if algo == "prior":
+        return "prior"
+    if algo.startswith("prior_"):
+        return f"{algo[len('prior_'):]} (reference)"
+    return f"{algo} ({mode})"
+
+
 def format_markdown(rows: Sequence[Mapping[str, Any]], env: str) -> str:
     """The rows as a markdown table per condition set: ``mean +- std`` over seeds."""
     lines = []
@@ -152,7 +164,7 @@ def format_markdown(rows: Sequence[Mapping[str, Any]], env: str) -> str:
             for metric in METRICS[env]:
                 mean, std = row[f"{metric}_mean"], row[f"{metric}_std"]
                 cells.append("-" if mean is None else (f"{mean:.3f}" if row["seeds"] == 1 else f"{mean:.3f} ± {std:.3f}"))
-            name = "prior" if row["algo"] == "prior" else f"{row['algo']} ({row['mode']})"
+            name = row_name(row["algo"], row["mode"])
             lines.append(f"| {name} | {row['seeds']} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -170,4 +182,6 @@ def write_tables(root: str | Path) -> dict[str, Path]:
     return {"json": root / "deployment.json", "table": root / "deployment.md"}
 
 
-__all__ = ["CONDITION_SETS", "METRICS", "aggregate", "condition_overrides", "evaluate_cell", "format_markdown", "read_cells", "write_tables"]
+__all__ = [
+    "CONDITION_SETS", "METRICS", "aggregate", "condition_overrides", "evaluate_cell", "format_markdown", "read_cells", "row_name", "write_tables",
+]
