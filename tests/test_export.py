@@ -128,9 +128,15 @@ def reference_action(agent, frame: TensorDict, mode: str, seed: int = 0) -> np.n
 
 
 def nav_frames(env, count: int = 6) -> list[TensorDict]:
-    """Unbatched frames (observation and sensors) of the first world along a random-action rollout."""
+    """Unbatched frames (observation and sensors) of the first world along a random-action rollout.
+
+    The random actions come from torch's global generator: seeded here, so that the frames do not
+    depend on which tests ran before.
+    """
     env.set_seed(7)
-    rollout = env.rollout(count, break_when_any_done=False)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(7)
+        rollout = env.rollout(count, break_when_any_done=False)
     return [rollout[0, t].select("observation", "sensors") for t in range(count)]
 
 
@@ -151,7 +157,9 @@ def test_loaded_deploy_file_acts_like_the_full_checkpoint(exported):
         for mode in robot.modes:
             action, info = robot.act(frame_sensors(frame), mode)
             assert action.dtype == np.float32 and np.all(np.abs(action) <= 1.0)
-            assert np.array_equal(action, reference_action(agent, frame, mode)), (algo, mode)
+            # The collector policy is another code path (a batch of one through the TensorDict modules):
+            # the same numbers up to float32 rounding, not bit for bit.
+            np.testing.assert_allclose(action, reference_action(agent, frame, mode), rtol=0, atol=1e-6, err_msg=f"{algo} {mode}")
             assert action.tolist() == robot.act(frame_sensors(frame), mode)[0].tolist()  # a pure function
         if algo == "ibrl":
             shares.append(float(robot.act(frame_sensors(frame))[1]["prior_share"][0]))

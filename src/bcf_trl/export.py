@@ -81,6 +81,14 @@ def agent_deploy_state(agent: Agent, cfg: Mapping[str, Any], frames: int, update
     }
 
 
+def write_deploy_file(state: dict[str, Any], out: str | Path) -> Path:
+    """Writes a deploy state (:func:`deploy_state`, :func:`agent_deploy_state`) to ``out``, atomically, creating its folder."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, state)
+    return out
+
+
 def export(checkpoint: str | Path, out: str | Path) -> Path:
     """Writes the deploy file of a training checkpoint (atomically; the folder is created).
 
@@ -98,10 +106,7 @@ def export(checkpoint: str | Path, out: str | Path) -> Path:
     checkpoint, out = Path(checkpoint), Path(out)
     if out.exists() and checkpoint.exists() and out.resolve() == checkpoint.resolve():
         raise ConfigError(f"out: {str(out)!r} is the checkpoint itself; write the deploy file elsewhere (e.g. policy.pt)")
-    state = deploy_state(checkpoint)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, state)
-    return out
+    return write_deploy_file(deploy_state(checkpoint), out)
 
 
-__all__ = ["agent_deploy_state", "deploy_state", "export"]
+__all__ = ["agent_deploy_state", "deploy_state", "export", "write_deploy_file"]

@@ -74,14 +74,16 @@ def state_near_obstacle(arena: str, episode_seed: int, clearance: float, max_ste
     raise ValueError(f"{arena!r}, episode seed {episode_seed}: the prior never came within {clearance} m of an obstacle; take another episode or clearance")
 
 
-def moment_gaussians(moment: Moment) -> dict[str, Any]:
+def moment_gaussians(moment: Moment, deployed: Any = None) -> dict[str, Any]:
     """The snapshot's Gaussians of the linear command before the tanh in the moment's state.
+
+    ``deployed``: the snapshot already loaded (``deploy.load(moment.snapshot)``), else it is loaded here.
 
     Returns:
         ``prior``, ``policy``, ``fused`` as ``(loc, scale)``; ``prior_share``; ``command`` (the fused
         mean's tanh); ``state_step`` and ``nearest_laser_m`` (where the state is).
     """
-    deployed = load(moment.snapshot)
+    deployed = deployed or load(moment.snapshot)
     sensors, steps = state_near_obstacle(moment.arena, moment.episode_seed, moment.clearance, moment.max_steps, deployed)
     _, info = deployed.act(sensors, mode="bcf")
     return {
@@ -95,10 +97,11 @@ def moment_gaussians(moment: Moment) -> dict[str, Any]:
     }
 
 
-def moment_statistics(moment: Moment, episodes: int) -> dict[str, float]:
+def moment_statistics(moment: Moment, episodes: int, deployed: Any = None) -> dict[str, float]:
     """The linear command's policy std and prior share, averaged over the near-obstacle states of
-    episode seeds ``0 .. episodes - 1`` (those in which the prior comes near an obstacle at all)."""
-    deployed = load(moment.snapshot)
+    episode seeds ``0 .. episodes - 1`` (those in which the prior comes near an obstacle at all).
+    ``deployed``: as for :func:`moment_gaussians`."""
+    deployed = deployed or load(moment.snapshot)
     stds, shares = [], []
     for seed in range(episodes):
         try:
@@ -174,8 +177,9 @@ def plot_switch(
     shown = []
     for index, moment in enumerate(moments):
         ax = fig.add_subplot(grid[1, index])
-        gaussians = moment_gaussians(moment)
-        gaussians["over_states"] = over = moment_statistics(moment, state_episodes)
+        deployed = load(moment.snapshot)  # one load serves the moment's state and its average over states
+        gaussians = moment_gaussians(moment, deployed)
+        gaussians["over_states"] = over = moment_statistics(moment, state_episodes, deployed)
         lows, highs = zip(*((gaussians[n][0] - 3.5 * gaussians[n][1], gaussians[n][0] + 3.5 * gaussians[n][1]) for n in ("prior", "policy", "fused")))
         u = np.linspace(min(lows), max(highs), 600)
         for name, colour in (("prior", "tab:blue"), ("policy", "tab:green"), ("fused", "tab:pink")):

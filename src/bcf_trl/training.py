@@ -48,7 +48,7 @@ from bcf_trl.config import validate_training
 from bcf_trl.diagnostics import critic_diagnostics
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
-from bcf_trl.export import agent_deploy_state
+from bcf_trl.export import agent_deploy_state, write_deploy_file
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
 from bcf_trl.returns import n_step_transitions
@@ -224,9 +224,7 @@ class Trainer:
         while self.pending_snapshots and self.frames >= self.pending_snapshots[0]:
             requested = self.pending_snapshots.pop(0)
             state = agent_deploy_state(self.agent, self.cfg, self.frames, self.updates, self.run_dir)
-            folder = self.run_dir / "snapshots"
-            folder.mkdir(exist_ok=True)
-            save_checkpoint(folder / f"frames_{requested}.pt", state)
+            write_deploy_file(state, self.run_dir / "snapshots" / f"frames_{requested}.pt")
 
     def _checkpoint(self) -> None:
         save_checkpoint(
