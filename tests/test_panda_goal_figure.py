@@ -60,3 +60,19 @@ def test_a_missing_checkpoint_is_one_line(tmp_path) -> None:
     proc = subprocess.run([sys.executable, str(SCRIPT), "--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "x.png")],
                           capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 2 and proc.stderr.strip().endswith(f"--checkpoint: no file {str(tmp_path / 'none.pt')!r}")
+
+
+def test_the_reach_trace_of_the_prior_mode_is_the_prior_and_matches_an_evaluation(panda_run, tmp_path) -> None:
+    """recipes/trace_reach.py --mode prior: the mode's command is the prior's (cosine 1, same |command|),
+    RRMC reaches every goal and holds it, and the closest distance is below the env's goal threshold."""
+    checkpoint = panda_run / "checkpoint.pt"
+    proc = subprocess.run([sys.executable, str(REPO / "recipes" / "trace_reach.py"), "--checkpoint", str(checkpoint), "--mode", "prior",
+                           "--episodes", "2", "--seed", "5"], capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = last_json(proc.stdout)
+    for episode in result["per_episode"]:
+        assert math.isclose(episode["cosine_to_prior_before_reach"], 1.0, rel_tol=1e-6)
+        assert math.isclose(episode["command_abs_before_reach"], episode["prior_abs_before_reach"], rel_tol=1e-9)
+        assert episode["end"] == "time limit" and episode["steps"] == 200 and episode["reached_at_end"]
+        assert episode["first_reach_step"] is not None and episode["min_distance_m"] < 0.05
+    assert result["summary"]["reached_at_end_rate"] == 1.0 and result["summary"]["ends"] == {"time limit": 2, "joint limit": 0, "collision": 0}

@@ -1,0 +1,41 @@
+"""Trace a deployed reacher controller around the goal (bcf_trl.reach_trace): does it track the prior, reach, and stop?
+
+    python recipes/trace_reach.py --checkpoint results/panda/bcf/seed0/policy.pt --mode policy --episodes 10 --seed 100
+
+The last line of stdout is JSON: per episode and averaged, the first reach, the
+closest distance, how it ended, and the mode's and the prior's mean |command|
+before and after the first reach.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from cli import fail, one_line_errors
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, required=True, help="a deploy file or checkpoint of env=panda")
+    parser.add_argument("--mode", default="policy", help="deploy mode to drive the arm (policy, bcf, prior)")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=100, help="first episode seed")
+    args = parser.parse_args()
+    if not args.checkpoint.is_file():
+        fail(f"--checkpoint: no file {str(args.checkpoint)!r}")
+    if args.episodes < 1:
+        fail(f"--episodes: must be >= 1, got {args.episodes}")
+    with one_line_errors():
+        import torch
+
+        from bcf_trl.reach_trace import trace
+
+        torch.set_num_threads(1)
+        result = trace(str(args.checkpoint), args.episodes, args.seed, args.mode)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

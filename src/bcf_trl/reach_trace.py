@@ -1,0 +1,90 @@
+"""How a deployed reacher controller behaves before and after it first reaches the goal.
+
+For each seeded episode the deployed controller drives the arm in one mode;
+at every step the prior's own command in the same state is computed too
+(``act(..., mode="prior")``, which does not move the arm). Per episode this
+gives: the step of the first reach (flange within the goal threshold), the
+closest distance, how the episode ended, the mean |command| of the mode and
+of the prior before and after the first reach, and the cosine between the
+two commands before it. A policy that tracks the prior to the goal and then
+fails to stop shows as a high cosine before the reach and a command far
+larger than the prior's after it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torchrl.envs.utils import step_mdp
+
+from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.deploy import frame_sensors, load
+from bcf_trl.envs import make_env
+
+
+def trace_episode(deployed: Any, env: Any, episode_seed: int, mode: str) -> dict[str, Any]:
+    """One episode of ``mode`` from the seeded start; see the module docstring for the fields."""
+    env.set_seed(episode_seed)
+    td = env.reset()
+    commands, prior_commands, distances, reached = [], [], [], []
+    end = "time limit"
+    for _ in range(env.max_episode_steps):
+        sensors = frame_sensors(td)
+        action, _ = deployed.act(sensors, mode=mode)
+        prior_action, _ = deployed.act(sensors, mode="prior")
+        td["action"] = torch.from_numpy(action)
+        td = env.step(td)
+        commands.append(action.astype(np.float64))
+        prior_commands.append(prior_action.astype(np.float64))
+        distances.append(float(td["next", "goal_distance"]))
+        reached.append(bool(td["next", "goal_reached"]))
+        if bool(td["next", "done"]):
+            if bool(td["next", "joint_limit"]):
+                end = "joint limit"
+            elif bool(td["next", "collision"]):
+                end = "collision"
+            break
+        td = step_mdp(td)
+    a, p = np.array(commands), np.array(prior_commands)
+    first = int(np.argmax(reached)) if any(reached) else None
+    before = slice(0, first if first is not None else len(a))
+    after = slice(first, len(a)) if first is not None else slice(0, 0)
+    cosine = np.sum(a * p, -1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(p, axis=-1) + 1e-9)
+
+    def mean(x: np.ndarray) -> float | None:
+        return float(x.mean()) if x.size else None
+
+    return {
+        "episode_seed": episode_seed,
+        "steps": len(a),
+        "end": end,
+        "first_reach_step": first,
+        "min_distance_m": float(min(distances)),
+        "final_distance_m": distances[-1],
+        "reached_at_end": reached[-1],
+        "command_abs_before_reach": mean(np.abs(a[before])),
+        "prior_abs_before_reach": mean(np.abs(p[before])),
+        "cosine_to_prior_before_reach": mean(cosine[before]),
+        "command_abs_after_reach": mean(np.abs(a[after])),
+        "prior_abs_after_reach": mean(np.abs(p[after])),
+    }
+
+
+def trace(checkpoint: str, episodes: int, seed: int, mode: str) -> dict[str, Any]:
+    """:func:`trace_episode` for episode seeds ``seed .. seed + episodes - 1``, and their means."""
+    deployed = load(checkpoint)
+    # One unbatched world of the task the controller was trained on.
+    env_cfg = {k: v for k, v in load_checkpoint(checkpoint)["config"]["env"].items() if k not in ("name", "batch_size")}
+    env = make_env("panda", **env_cfg)
+    rows = [trace_episode(deployed, env, seed + k, mode) for k in range(episodes)]
+    numeric = [k for k in rows[0] if k not in ("episode_seed", "end", "reached_at_end", "first_reach_step")]
+    summary = {k: float(np.mean([r[k] for r in rows if r[k] is not None])) if any(r[k] is not None for r in rows) else None for k in numeric}
+    summary["reached_ever_rate"] = float(np.mean([r["first_reach_step"] is not None for r in rows]))
+    summary["reached_at_end_rate"] = float(np.mean([r["reached_at_end"] for r in rows]))
+    summary["ends"] = {end: sum(r["end"] == end for r in rows) for end in ("time limit", "joint limit", "collision")}
+    return {"checkpoint": checkpoint, "mode": mode, "episodes": episodes, "seed": seed, "summary": summary, "per_episode": rows}
+
+
+__all__ = ["trace", "trace_episode"]
