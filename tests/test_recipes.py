@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 TRAIN = REPO / "recipes" / "bcf_sac.py"
@@ -81,6 +82,12 @@ def test_training_leaves_the_run_folder(fixture, keys, request):
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
     assert state["frames"] == 1500
     assert state["buffer"]["rows"].batch_size[0] == 1500  # every collected transition is kept
+    # Each task's own learning rate (optim_env/<env>.yaml) is the one the run trained with: in its
+    # saved configuration and in the optimiser's state.
+    lr = {"nav_run": 1e-3, "panda_run": 3e-4}[fixture]
+    saved = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert saved["optim"]["lr"] == lr and "optim_env" not in saved
+    assert {group["lr"] for group in state["agent"]["optimiser"]["param_groups"]} == {lr}
 
 
 @pytest.mark.parametrize("fixture, env_name, keys", [("nav_run", "nav", NAV_KEYS), ("panda_run", "panda", PANDA_KEYS)])

@@ -7,6 +7,7 @@ defaults:
   - algo: bcf
   - prior: ${env}          # the task's default prior: prior/nav.yaml -> apf, prior/panda.yaml -> rrmc
   - _self_
+  - optim_env: ${env}      # the task's own optim settings over the shared ones below (optim_env/panda.yaml: lr)
 
 seed: 0
 threads: 1                 # torch intra-op threads: the kernels are small (B = 100, 256 wide), and on a
@@ -36,7 +37,7 @@ network:
 optim:
   batch_size: 100          # per member: each update draws [members, batch_size]
   utd: 1.0                 # gradient updates per collected frame (each member, its own batch), as the paper's code
-  lr: 1.0e-3
+  lr: 1.0e-3               # env=panda: 3e-4 (optim_env/panda.yaml)
   gamma: 0.99
   polyak: 0.995
   alpha_init: 1.0
