@@ -81,6 +81,18 @@ def test_the_shipped_seed_is_the_best_training_time_evaluation():
         shipped_run([run(0, 0.8, 1.0), run(1, 0.8, 1.0, algo="sac")])
 
 
+def test_the_reachers_shipped_seed_reaches_first_and_is_well_conditioned_second():
+    from bcf_trl.compare import shipped_run
+
+    def run(seed, manipulability, success):
+        final = {"manipulability_mean": manipulability, "success_rate": success}
+        return {"algo": "sac", "seed": seed, "env": "panda", "deployed": "policy", "eval": {"modes": {"policy": final}}}
+
+    # A seed that never reaches loses to one that does, however well-conditioned its poses.
+    assert shipped_run([run(0, 0.09, 0.0), run(1, 0.07, 0.5)])["seed"] == 1
+    assert shipped_run([run(0, 0.07, 0.9), run(1, 0.08, 0.9), run(2, 0.075, 0.9)])["seed"] == 1
+
+
 def _fake_run(folder, prior: str, seed: int, final: dict, prior_final: dict) -> None:
     """A run folder with one evaluation row: what a study of one algorithm with several priors writes."""
     import yaml

@@ -31,6 +31,10 @@ from bcf_trl.algorithms import get_algorithm  # noqa: E402
 from bcf_trl.metrics_log import read_metrics  # noqa: E402
 
 QUALITY = {"nav": "spl", "panda": "manipulability_mean"}
+# What ranks the seeds of one algorithm for shipping, most important first. SPL already weighs success;
+# manipulability does not (a policy that never reaches can still hold a well-conditioned pose), so on
+# the reacher success comes first.
+SHIP_RANK = {"nav": ("spl", "success_rate"), "panda": ("success_rate", "manipulability_mean")}
 # Training-time failures: collisions on nav, collisions and joint-limit hits on the Panda.
 FAILURES = {"nav": ("train/collisions",), "panda": ("train/collisions", "train/joint_limits")}
 
@@ -96,20 +100,21 @@ def frames_to_level(runs: Sequence[dict[str, Any]], metric: str, level: float) -
 def shipped_run(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The run of one algorithm to ship: the best final *training-time* evaluation of its deployed mode.
 
-    Ranked by the task's quality metric (SPL on nav, manipulability on the Panda), then success, then
-    the lower seed; the deployment tables, which are measured on other episodes, play no part.
+    Ranked by the task's :data:`SHIP_RANK` (nav: SPL, then success; panda: success, then
+    manipulability), then the lower seed; the deployment tables, which are measured on other
+    episodes, play no part.
 
     Raises:
         ValueError: no runs, or runs of several algorithms.
     """
     if not runs or len({r["algo"] for r in runs}) != 1:
         raise ValueError(f"shipped_run: expects the runs of one algorithm, got {sorted({r['algo'] for r in runs})}")
-    quality = QUALITY[runs[0]["env"]]
+    keys = SHIP_RANK[runs[0]["env"]]
 
-    def rank(run: dict[str, Any]) -> tuple[float, float, int]:
+    def rank(run: dict[str, Any]) -> tuple[float, ...]:
         final = run["eval"]["modes"][run["deployed"]]
-        score = final.get(quality)
-        return (-math.inf if score is None else float(score), float(final["success_rate"]), -int(run["seed"]))
+        scores = [final.get(key) for key in keys]
+        return (*(-math.inf if score is None else float(score) for score in scores), -int(run["seed"]))
 
     return max(runs, key=rank)
 
