@@ -179,3 +179,21 @@ def test_save_checkpoint_replaces_atomically_and_cleans_up_on_error(tmp_path):
         save_checkpoint(path, {"a": Unpicklable()})
     assert torch.equal(torch.load(path)["a"], torch.ones(3))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.pt"]
+
+
+def test_a_checkpoint_written_before_an_architecture_option_existed_resumes_and_a_changed_one_does_not(trained, tmp_path):
+    """network.critic_layer_norm came after checkpoints without it: left out, it reads as false (what they were built
+    with); asking such a checkpoint for LayerNorm critics is refused, naming the field."""
+    from bcf_trl.checkpoint import load_checkpoint, save_checkpoint
+
+    state = torch.load(trained / "checkpoint.pt", weights_only=False)
+    state["config"]["network"].pop("critic_layer_norm")
+    old = tmp_path / "old" / "checkpoint.pt"
+    old.parent.mkdir()
+    save_checkpoint(old, state)
+    cfg = compose_config(*TINY, "collector.total_frames=150", "resume=true")
+    assert cfg["network"]["critic_layer_norm"] is False
+    Trainer(cfg, old.parent).train()  # resumes: the 100-frame checkpoint, 50 more frames
+    assert torch.load(old, weights_only=False)["frames"] == 150
+    with pytest.raises(CheckpointError, match="^network: the checkpoint .* asks for .*'critic_layer_norm': True"):
+        load_checkpoint(trained / "checkpoint.pt", expect_config=compose_config(*TINY, "network.critic_layer_norm=true"))

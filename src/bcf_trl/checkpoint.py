@@ -24,6 +24,9 @@ from bcf_trl.exceptions import CheckpointError
 # Fields that change the shapes or the meaning of the saved networks: a
 # checkpoint cannot be resumed or evaluated under different values.
 ARCHITECTURE_FIELDS = ("members", "network", "env.name")
+# Architecture options added after checkpoints were written without them, with the value those
+# checkpoints were built with: a field left out compares as that value.
+ARCHITECTURE_DEFAULTS: dict[str, dict[str, Any]] = {"network": {"critic_layer_norm": False}}
 
 
 TMP_SUFFIX = ".tmp"
@@ -45,6 +48,14 @@ def _fsync_dir(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def _with_defaults(field: str, value: Any) -> Any:
+    """``value`` of an architecture field with :data:`ARCHITECTURE_DEFAULTS` filled in where it lacks them."""
+    defaults = ARCHITECTURE_DEFAULTS.get(field)
+    if defaults and isinstance(value, Mapping):
+        return {**defaults, **value}
+    return value
 
 
 def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> None:
@@ -163,7 +174,7 @@ def load_checkpoint(
         raise CheckpointError(f"env.name: the checkpoint {str(path)!r} was trained on env={state['env_name']}, not env={expect_env}")
     if expect_config is not None:
         for field in ARCHITECTURE_FIELDS:
-            saved, wanted = _field(state["config"], field), _field(expect_config, field)
+            saved, wanted = (_with_defaults(field, _field(cfg, field)) for cfg in (state["config"], expect_config))
             if saved != wanted:
                 raise CheckpointError(f"{field}: the checkpoint {str(path)!r} has {saved!r}, the configuration asks for {wanted!r}")
     return state
