@@ -45,7 +45,10 @@ def main() -> None:
             "criterion": f"final training-time evaluation: {', then '.join(SHIP_RANK[run['env']])}, then the lower seed",
             quality: final.get(quality),
             "success_rate": final["success_rate"],
-            "candidates": {int(r["seed"]): r["eval"]["modes"][r["deployed"]].get(quality) for r in sorted(runs, key=lambda r: r["seed"])},
+            "candidates": {
+                int(r["seed"]): {key: r["eval"]["modes"][r["deployed"]].get(key) for key in SHIP_RANK[run["env"]]}
+                for r in sorted(runs, key=lambda r: r["seed"])
+            },
             "frames": int(run["eval"]["frames"]),
         }
         (args.runs / algo / "shipped.json").write_text(json.dumps(shipped[algo], indent=2) + "\n")
