@@ -54,6 +54,11 @@ def test_each_goals_numbers_are_those_of_an_ordinary_evaluation_of_that_episode(
             assert (goal[mode]["reached_at_end"] and not goal[mode]["failed"]) == bool(modes[mode]["success_rate"])
         assert math.isclose(goal["bcf"]["prior_share_mean"], modes["bcf"]["prior_share_mean"], rel_tol=1e-4)
         assert 0.0 < goal["bcf"]["prior_share_mean"] < 1.0 and goal["bcf"]["policy_std_mean"] > 0.0
+        # The mixture's variance is the members' own variance plus their disagreement (law of total variance):
+        # per joint and step, so on average the mixture's std is at least each part's.
+        bcf = goal["bcf"]
+        assert bcf["members_own_std_mean"] > 0.0 and bcf["members_disagreement_mean"] > 0.0
+        assert bcf["policy_std_mean"] >= max(bcf["members_own_std_mean"], bcf["members_disagreement_mean"]) - 1e-6
 
 
 def test_a_missing_checkpoint_is_one_line(tmp_path) -> None:

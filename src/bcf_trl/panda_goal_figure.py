@@ -41,7 +41,9 @@ def region_rollouts(config_dir: str | Path, checkpoint: str | Path, condition: s
 
 def goal_summary(env: Any, rollouts: Mapping[str, Any]) -> dict[str, Any]:
     """Per mode: mean manipulability, whether the goal was reached at the end, whether the episode failed;
-    and the BCF policy's mean std and prior share over the episode."""
+    and, under BCF, the policy's mean std and prior share over the episode, and the two parts of that std:
+    the members' own std (root mean square over members) and the spread of their means, each averaged
+    over joints and steps."""
     out: dict[str, Any] = {}
     for mode, rollout in rollouts.items():
         end = episode_end(rollout, 0)
@@ -57,6 +59,12 @@ def goal_summary(env: Any, rollouts: Mapping[str, Any]) -> dict[str, Any]:
         end = episode_end(bcf, 0)
         out["bcf"]["policy_std_mean"] = float(policy_std(bcf, 0, end).mean())
         out["bcf"]["prior_share_mean"] = float(bcf.get("prior_share")[0, : end + 1].mean())
+        # The mixture's std has two parts: the members' own std (what each member's entropy term
+        # leaves) and their disagreement (the epistemic part, the one that should grow off the data).
+        loc = bcf.get("ensemble_loc")[0, : end + 1]  # [T, M, act]
+        scale = bcf.get("ensemble_scale")[0, : end + 1]
+        out["bcf"]["members_own_std_mean"] = float(scale.square().mean(-2).sqrt().mean())
+        out["bcf"]["members_disagreement_mean"] = float(loc.std(-2, unbiased=False).mean())
     goal = next(iter(rollouts.values())).get(("sensors", "goal_pos"))[0, 0].numpy()
     out["goal"] = [float(v) for v in goal]
     return out
