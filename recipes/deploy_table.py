@@ -50,6 +50,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     parser.add_argument("--no-prior", action="store_true", help="skip the prior's evaluations")
+    parser.add_argument("--deploy-sigma-d", type=float, default=None, metavar="SIGMA",
+                        help="the prior's std floor at deployment for every trained controller (default: each checkpoint's)")
     parser.add_argument("--references", nargs="*", default=[], metavar="PRIOR",
                         help="other controllers of the task evaluated as reference rows (e.g. mmc on panda), into OUT/prior_<name>/")
     parser.add_argument("--out", type=Path, required=True)
@@ -77,7 +79,8 @@ def main(argv: list[str] | None = None) -> None:
                     continue
                 checkpoint = files[(algo, seed)]
                 print(f"{algo} seed {seed} {condition}: {checkpoint}", flush=True)
-                evaluate_cell(CONFIG_DIR, args.env, algo, checkpoint, condition, args.episodes, args.seed, folder)
+                evaluate_cell(CONFIG_DIR, args.env, algo, checkpoint, condition, args.episodes, args.seed, folder,
+                              deploy_sigma_d=args.deploy_sigma_d)
         written = write_tables(args.out)
         print(written["table"].read_text())
         print(json.dumps(json.loads(written["json"].read_text())))

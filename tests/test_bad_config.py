@@ -98,6 +98,7 @@ BAD_EVALUATION = [
     (["algo=bcf"], "checkpoint", "no checkpoint to evaluate"),
     (["checkpoint={dir}/missing.pt"], "checkpoint", "missing checkpoint file"),
     (["+episode=5"], "episode", "misspelled key"),
+    (["deploy_sigma_d=-0.1"], "deploy_sigma_d", "range"),
 ]
 
 

@@ -15,12 +15,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.agent import make_agent
 from bcf_trl.checkpoint import load_checkpoint
+from bcf_trl.config_compose import compose_config as compose_recipe_config
 from bcf_trl.deploy import DeployedBCF, frame_sensors, load
 from bcf_trl.ensemble import EnsembleActor, make_actor_network
+from bcf_trl.evaluate_cli import run_evaluation
 from bcf_trl.exceptions import CheckpointError, ConfigError
 from bcf_trl.policies import DEPLOY_MODES, BCFPolicy
 from bcf_trl.priors import ControlPrior, make_controller
 from bcf_trl.training import Trainer, make_task_env
+from conftest import CONFIG_DIR
 
 
 def tiny_config(*overrides: str) -> dict:
@@ -229,6 +232,34 @@ def test_env_options_reach_the_controller(nav_checkpoint, reference):
         deployed.act(frame)
     action, _ = deployed.act({**frame, "laser": frame["laser"][::2]})
     assert np.isfinite(action).all()
+
+
+def test_a_deployment_sigma_d_acts_like_a_checkpoint_trained_with_it(nav_checkpoint, reference, tmp_path):
+    """deploy.load(sigma_d=s) and evaluate's deploy_sigma_d=s act exactly as the same weights with s written into the
+    checkpoint's configuration; the prior's pre-squash std is floored at s (atanh_mean uses the floor as is)."""
+    state = torch.load(nav_checkpoint, weights_only=False)
+    state["config"]["sigma_d"] = 0.05
+    state["config"]["prior"]["sigma_d"] = 0.05
+    edited = tmp_path / "edited.pt"
+    torch.save(state, edited)
+    overridden, rewritten = load(nav_checkpoint, sigma_d=0.05), load(edited)
+    for frame in nav_frames(reference[1]):
+        sensors = frame_sensors(frame)
+        for mode in DEPLOY_MODES:
+            assert np.array_equal(overridden.act(sensors, mode)[0], rewritten.act(sensors, mode)[0]), mode
+        info = overridden.act(sensors)[1]
+        assert np.all(info["prior_presquash_scale"] >= 0.05 - 1e-7)
+    # The default is the checkpoint's own 0.5: a different, broader prior.
+    info = load(nav_checkpoint).act(frame_sensors(nav_frames(reference[1])[0]))[1]
+    assert np.all(info["prior_presquash_scale"] >= 0.5 - 1e-6)
+    results = []
+    for path, extra in ((nav_checkpoint, ["deploy_sigma_d=0.05"]), (edited, [])):
+        cfg = compose_recipe_config(CONFIG_DIR, "evaluate", ["env=nav", f"checkpoint={path}", "episodes=2", "seed=0", "modes=[bcf]",
+                                                             "env.max_episode_steps=20", *extra])
+        results.append(run_evaluation(cfg, tmp_path / path.stem)["modes"])
+    assert results[0] == results[1]
+    with pytest.raises(ConfigError, match="^sigma_d: every value must be > 0"):
+        load(nav_checkpoint, sigma_d=0.0)
 
 
 def test_panda_from_agent_matches_the_policy():

@@ -100,3 +100,19 @@ def test_a_reference_controller_is_evaluated_with_its_own_prior_and_follows_the_
     assert [(r["algo"], r["mode"]) for r in rows] == [("prior", "prior"), ("prior_mmc", "prior")]
     assert np.isclose(rows[1]["manipulability_mean_mean"], mmc["modes"]["prior"]["manipulability_mean"])
     assert "| mmc (reference) | 1 |" in (out / "deployment.md").read_text()
+
+
+def test_a_deployment_sigma_d_reaches_the_trained_controllers_evaluation_and_not_the_priors(tmp_path, monkeypatch):
+    import bcf_trl.deployment_table as table
+
+    seen = {}
+    monkeypatch.setattr(table, "load_checkpoint", lambda path: {"config": {"algo": {"name": "bcf"}}})
+    monkeypatch.setattr(table, "run_evaluation", lambda cfg, out: seen.setdefault(str(out), cfg))
+    table.evaluate_cell(table_config_dir(), "panda", "bcf", "x.pt", "behind", 2, 0, tmp_path / "bcf", deploy_sigma_d=0.2)
+    table.evaluate_cell(table_config_dir(), "panda", "prior", None, "behind", 2, 0, tmp_path / "prior", deploy_sigma_d=0.2)
+    assert seen[str(tmp_path / "bcf")]["deploy_sigma_d"] == 0.2 and seen[str(tmp_path / "bcf")]["env"]["goal_region"]["x"] == [-0.6, -0.3]
+    assert seen[str(tmp_path / "prior")]["deploy_sigma_d"] is None  # the prior alone has no fusion to re-weight
+
+
+def table_config_dir():
+    return REPO / "recipes" / "config"

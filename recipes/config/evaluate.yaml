@@ -7,6 +7,7 @@ defaults:
   - _self_
 
 checkpoint: null       # a checkpoint.pt of recipes/bcf_sac.py or a deploy file of recipes/export.py (not needed with algo=prior)
+deploy_sigma_d: null   # the prior's std floor at deployment instead of the checkpoint's (smaller: trust the prior more)
 episodes: 20
 seed: 0
 plot: false            # write the paper-style figures into the run folder

@@ -75,6 +75,22 @@ def validate_evaluation(cfg: Mapping[str, Any]) -> None:
     _integer(cfg, "seed", 0)
     if cfg.get("modes"):
         validate_modes(cfg["modes"], "modes")
+    if cfg.get("deploy_sigma_d") is not None:
+        _positive_values(cfg, "deploy_sigma_d", allow_zero=False)
+
+
+def with_deploy_sigma_d(cfg: Mapping[str, Any], sigma_d: Any, field: str = "deploy_sigma_d") -> dict[str, Any]:
+    """``cfg`` with the prior's std floor replaced by ``sigma_d`` (None: unchanged), checked like the training
+    field; an error names ``field`` (the caller's name for the value).
+
+    The floor is not a weight: a deployment may choose its own (a smaller one trusts the prior more off the
+    training data, a larger one the policy), and the networks are the same.
+    """
+    if sigma_d is None:
+        return dict(cfg)
+    sigma_d = list(sigma_d) if isinstance(sigma_d, Sequence) and not isinstance(sigma_d, str) else sigma_d
+    _positive_values({field: sigma_d}, field, allow_zero=False)
+    return {**cfg, "sigma_d": sigma_d, "prior": {**cfg["prior"], "sigma_d": sigma_d}}
 
 
 def validate_task(cfg: Mapping[str, Any]) -> None:

@@ -59,7 +59,7 @@ and on the robot. ``seed=None`` draws fresh noise at every call.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,7 @@ from bcf_trl.agent import make_agent
 from bcf_trl.algorithms import get_algorithm
 from bcf_trl.checkpoint import load_agent_weights, load_checkpoint
 from bcf_trl.compiled import CompiledBCFStep
-from bcf_trl.config import validate_task
+from bcf_trl.config import validate_task, with_deploy_sigma_d
 from bcf_trl.deploy_base import OBSERVATION, Deployment, frame_sensors
 from bcf_trl.deploy_baselines import DeployedBaseline
 from bcf_trl.envs import make_env
@@ -239,6 +239,7 @@ def load(
     seed: int | None = 0,
     single_thread: bool = True,
     compiled: bool = False,
+    sigma_d: float | Sequence[float] | None = None,
 ) -> DeployedBCF | DeployedBaseline:
     """Loads a trained agent for deployment, from a training checkpoint or a deploy file.
 
@@ -253,6 +254,9 @@ def load(
             deployment's ``velocity_cap`` or ``laser_range``); ``name`` cannot change.
         seed, single_thread: see :class:`~bcf_trl.deploy_base.Deployment`.
         compiled: BCF only, see :class:`DeployedBCF`.
+        sigma_d: the prior's std floor at deployment (a scalar or one per action) instead of the
+            checkpoint's; None keeps the checkpoint's. A smaller floor gives the prior more of the
+            fused precision wherever the policy is not sure.
 
     Returns:
         A :class:`DeployedBCF` for ``algo=bcf`` (modes ``bcf``, ``policy``,
@@ -276,6 +280,7 @@ def load(
             raise ConfigError(f"env_options.name: the checkpoint is for env={env_cfg.get('name')}, not {env_options['name']!r}")
         env_cfg.update(env_options)
     cfg["env"] = env_cfg
+    cfg = with_deploy_sigma_d(cfg, sigma_d, field="sigma_d")
     validate_task(cfg)
     algorithm = get_algorithm(cfg["algo"]["name"])
     if compiled and algorithm.name != "bcf":

@@ -71,6 +71,7 @@ def evaluate_cell(
     seed: int,
     out_dir: str | Path,
     prior: str | None = None,
+    deploy_sigma_d: float | None = None,
 ) -> dict[str, Any]:
     """One evaluation of one controller on one condition set; writes ``out_dir/eval.json``.
 
@@ -84,6 +85,8 @@ def evaluate_cell(
         episodes, seed: the seeded evaluation episodes.
         out_dir: the folder of the evaluation.
         prior: with ``algo="prior"``, which controller (``prior=<name>``); None: the task's default prior.
+        deploy_sigma_d: the prior's std floor at deployment instead of the checkpoint's (``deploy_sigma_d``
+            of ``recipes/evaluate.py``); None keeps it.
 
     Returns:
         The evaluation's result (what ``eval.json`` holds).
@@ -96,6 +99,8 @@ def evaluate_cell(
         modes = [m for m in get_algorithm(trained).modes if m != "prior"]
         overrides = [f"env={env}", f"checkpoint={checkpoint}", f"modes=[{','.join(modes)}]"]
     overrides += [f"episodes={episodes}", f"seed={seed}", "progress=false", *condition_overrides(env, condition)]
+    if deploy_sigma_d is not None and algo != "prior":
+        overrides.append(f"deploy_sigma_d={deploy_sigma_d}")
     cfg = compose_config(Path(config_dir), "evaluate", overrides)
     return run_evaluation(cfg, out_dir)
 
