@@ -1,0 +1,5 @@
+- env=panda
+- checkpoint=results/panda/learning/bcf_te-21_seed0/policy.pt
+- episodes=50
+- seed=0
+- modes=[policy,bcf]
