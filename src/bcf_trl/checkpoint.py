@@ -50,6 +50,12 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def network_options(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """``cfg["network"]`` with the options it predates filled in (:data:`ARCHITECTURE_DEFAULTS`):
+    what every reader of the network options (the algorithms, the validation) should see."""
+    return _with_defaults("network", dict(cfg["network"]))
+
+
 def _with_defaults(field: str, value: Any) -> Any:
     """``value`` of an architecture field with :data:`ARCHITECTURE_DEFAULTS` filled in where it lacks them."""
     defaults = ARCHITECTURE_DEFAULTS.get(field)

@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from bcf_trl.algorithms import ALGORITHM_NAMES, get_algorithm
+from bcf_trl.checkpoint import network_options
 from bcf_trl.checks import checked_number
 from bcf_trl.envs import ENV_NAMES
 from bcf_trl.exceptions import ConfigError
@@ -111,8 +112,8 @@ def validate_task(cfg: Mapping[str, Any]) -> None:
             raise ConfigError(f"{field}: must be a non-empty list of positive integers, got {hidden!r}")
     if _get(cfg, "network.prior_fn_scale") is not None:
         _number(cfg, "network.prior_fn_scale", 0.0)
-    # Optional: configurations written before the option existed leave it out (false).
-    layer_norm = (cfg.get("network") or {}).get("critic_layer_norm", False)
+    # Configurations written before the option existed leave it out (network_options fills it in).
+    layer_norm = network_options(cfg)["critic_layer_norm"]
     if not isinstance(layer_norm, bool):
         raise ConfigError(f"network.critic_layer_norm: must be true or false, got {layer_norm!r}")
 

@@ -39,7 +39,7 @@ def region_rollouts(config_dir: str | Path, checkpoint: str | Path, condition: s
     return env, rollouts
 
 
-def goal_summary(env: Any, rollouts: Mapping[str, Any]) -> dict[str, Any]:
+def goal_summary(rollouts: Mapping[str, Any]) -> dict[str, Any]:
     """Per mode: mean manipulability, whether the goal was reached at the end, whether the episode failed;
     and, under BCF, the policy's mean std and prior share over the episode, and the two parts of that std:
     the members' own std (root mean square over members) and the spread of their means, each averaged
@@ -81,7 +81,7 @@ def plot_goals(
         goal = draw_panda_goal(ax_m, ax_s, env, rollouts, 0)
         region = "training region" if condition == "train" else f"out of distribution ({condition})"
         ax_m.set_title(f"{region}: goal{goal_text(goal)}", fontsize=10)
-        numbers[condition] = goal_summary(env, rollouts)
+        numbers[condition] = goal_summary(rollouts)
     fig.suptitle(f"{Path(checkpoint).name}: manipulability per deploy mode, and the BCF policy's uncertainty")
     fig.tight_layout()
     out_png = Path(out_png)

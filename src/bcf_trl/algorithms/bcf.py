@@ -12,6 +12,7 @@ from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from bcf_trl.agent import BCF_DIAGNOSTICS, Agent, make_optimiser, make_prior
 from bcf_trl.algorithms._base import Algorithm
+from bcf_trl.checkpoint import network_options
 from bcf_trl.ensemble import EnsembleActor, make_actor_network, make_ensemble_actor, make_ensemble_critic
 from bcf_trl.losses import EnsembleSACLoss
 from bcf_trl.policies import BCFPolicy
@@ -44,14 +45,14 @@ def actor_and_sac_loss(
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     spec = unbatched_action_spec(env)
-    network, optim = cfg["network"], cfg["optim"]
+    network, optim = network_options(cfg), cfg["optim"]
     actor_network = make_actor_network(
         members, obs_dim, action_dim, tuple(network["actor_hidden"]), prior_fn_scale=network.get("prior_fn_scale")
     )
     loss = loss_class(
         make_ensemble_actor(actor_network, spec),
         make_ensemble_critic(
-            members, obs_dim, action_dim, tuple(network["critic_hidden"]), layer_norm=bool(network.get("critic_layer_norm", False))
+            members, obs_dim, action_dim, tuple(network["critic_hidden"]), layer_norm=network["critic_layer_norm"]
         ),
         members=members,
         bc_weight=float(optim.get("bc_weight", 0.0)),
