@@ -231,6 +231,7 @@ def test_bad_goal_region_names_the_field(region: object, field: str) -> None:
         ({"control_dt": -0.1}, "control_dt"),
         ({"goal_threshold": "far"}, "goal_threshold"),
         ({"velocity_cap": 0.0}, "velocity_cap"),
+        ({"goal_manipulability_weight": -1.0}, "goal_manipulability_weight"),
         ({"init_joint_margin": 2.0}, "init_joint_margin"),
         ({"batch_size": [0]}, "batch_size"),
     ],

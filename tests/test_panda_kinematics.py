@@ -112,6 +112,25 @@ def test_reward_is_manipulability_of_the_dh_jacobian() -> None:
         assert out["manipulability"][i, 0].item() == pytest.approx(expected, rel=1e-4)
 
 
+@pytest.mark.parametrize("weight", [0.0, 10.0])
+def test_reward_at_the_goal_is_one_plus_weighted_manipulability(weight: float) -> None:
+    # Start at the ready pose (spread 1 mrad) with the goal on its flange: inside the threshold.
+    ready_flange = dh_flange(np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4]))[:3, 3]
+    region = {axis: [float(v), float(v)] for axis, v in zip("xyz", ready_flange)}
+    env = make_env("panda", batch_size=[2], goal_region=region, init_spread=1e-3, goal_manipulability_weight=weight)
+    env.set_seed(5)
+    td = env.reset()
+    td["action"] = torch.zeros(2, 7)
+    out = env.step(td)["next"]
+    for i in range(2):
+        q = out["sensors", "qpos"][i].double().numpy()
+        assert np.linalg.norm(dh_flange(q)[:3, 3] - ready_flange) < 0.05
+        jac = dh_jacobian(q)
+        expected = 1.0 + weight * math.sqrt(np.linalg.det(jac @ jac.T))
+        assert out["goal_reached"][i, 0].item()
+        assert out["reward"][i, 0].item() == pytest.approx(expected, rel=1e-5)
+
+
 def test_observation_layout_and_flange_position() -> None:
     env = make_env("panda", batch_size=[3])
     env.set_seed(4)

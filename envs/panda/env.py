@@ -48,10 +48,15 @@ class PandaReachEnv(EnvBase):
         init_table_clearance: initial configurations keep every link at least this far
             (m) from the table, and are free of self-collision.
         init_max_tries: rejection-sampling budget per reset.
+        goal_manipulability_weight: weight w of the manipulability in the reward inside the
+            goal threshold, ``1 + w m``. 0 is the paper's text (1 at the goal, whatever the
+            pose); the paper's code uses 10, so that holding the goal at a better-conditioned
+            pose still pays, which is where most of an episode's manipulability is spent.
 
     Action: 7 joint velocities in [-1, 1], times the velocity scale.
     Observation (20): q, q_dot, goal - flange, flange, in the base frame.
-    Reward: 1 within ``goal_threshold`` of the goal, else sqrt(det(J J^T)).
+    Reward: ``1 + w m`` within ``goal_threshold`` of the goal, else ``m``, with
+    ``m = sqrt(det(J J^T))`` and ``w = goal_manipulability_weight``.
     """
 
     env_name = "panda"
@@ -70,6 +75,7 @@ class PandaReachEnv(EnvBase):
         init_joint_margin: float = 0.2,
         init_table_clearance: float = 0.05,
         init_max_tries: int = 10000,
+        goal_manipulability_weight: float = 0.0,
     ) -> None:
         if isinstance(batch_size, int) and not isinstance(batch_size, bool):
             batch_size = [batch_size]
@@ -102,6 +108,7 @@ class PandaReachEnv(EnvBase):
             self.init_high = np.minimum(self.init_high, ready + spread)
         self.init_table_clearance = non_negative_float("init_table_clearance", init_table_clearance)
         self.init_max_tries = positive_int("init_max_tries", init_max_tries)
+        self.goal_manipulability_weight = non_negative_float("goal_manipulability_weight", goal_manipulability_weight)
 
         self.num_worlds = int(np.prod(batch_size)) if len(batch_size) else 1
         # The table's margin makes MuJoCo report links within the clearance too, with
@@ -248,7 +255,8 @@ class PandaReachEnv(EnvBase):
         self._q = np.clip(q, self.q_min, self.q_max)
         self._steps += 1
         state = self._evaluate()
-        reward = np.where(state["distance"] < self.goal_threshold, 1.0, state["manipulability"])
+        manip = state["manipulability"]
+        reward = np.where(state["distance"] < self.goal_threshold, 1.0 + self.goal_manipulability_weight * manip, manip)
         terminated = state["collision"] | joint_limit
         truncated = self._steps >= self.max_episode_steps
         return self._output(

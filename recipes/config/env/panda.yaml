@@ -14,3 +14,4 @@ init_spread: 1.0             # rad around the ready pose (null: the whole range)
 init_joint_margin: 0.2        # rad kept from each joint limit at reset
 init_table_clearance: 0.05    # m kept between every link and the table at reset
 init_max_tries: 10000         # rejection-sampling budget per reset
+goal_manipulability_weight: 0.0  # reward inside the goal: 1 + w * manipulability (0: the paper's text; its code: 10)
