@@ -54,6 +54,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="the prior's std floor at deployment for every trained controller (default: each checkpoint's)")
     parser.add_argument("--references", nargs="*", default=[], metavar="PRIOR",
                         help="other controllers of the task evaluated as reference rows (e.g. mmc on panda), into OUT/prior_<name>/")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                        help="overrides of recipes/evaluate.py for every evaluation (e.g. env.velocity_cap=null)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 
@@ -72,7 +74,8 @@ def main(argv: list[str] | None = None) -> None:
                 folder = args.out / folder_name / condition
                 if not (folder / "eval.json").is_file():
                     print(f"{folder_name} {condition}", flush=True)
-                    evaluate_cell(CONFIG_DIR, args.env, "prior", None, condition, args.episodes, args.seed, folder, prior=prior)
+                    evaluate_cell(CONFIG_DIR, args.env, "prior", None, condition, args.episodes, args.seed, folder, prior=prior,
+                                  extra_overrides=args.overrides)
             for algo, seed in files:
                 folder = args.out / algo / f"seed{seed}" / condition
                 if (folder / "eval.json").is_file():
@@ -80,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
                 checkpoint = files[(algo, seed)]
                 print(f"{algo} seed {seed} {condition}: {checkpoint}", flush=True)
                 evaluate_cell(CONFIG_DIR, args.env, algo, checkpoint, condition, args.episodes, args.seed, folder,
-                              deploy_sigma_d=args.deploy_sigma_d)
+                              deploy_sigma_d=args.deploy_sigma_d, extra_overrides=args.overrides)
         written = write_tables(args.out)
         print(written["table"].read_text())
         print(json.dumps(json.loads(written["json"].read_text())))

@@ -116,3 +116,30 @@ def test_a_deployment_sigma_d_reaches_the_trained_controllers_evaluation_and_not
 
 def table_config_dir():
     return REPO / "recipes" / "config"
+
+
+def test_extra_overrides_reach_every_cell(tmp_path, monkeypatch):
+    import bcf_trl.deployment_table as table
+
+    seen = {}
+    monkeypatch.setattr(table, "load_checkpoint", lambda path: {"config": {"algo": {"name": "bcf"}}})
+    monkeypatch.setattr(table, "run_evaluation", lambda cfg, out: seen.setdefault(str(out), cfg))
+    extra = ["env.velocity_cap=null", "env.goal_manipulability_weight=0"]
+    table.evaluate_cell(table_config_dir(), "panda", "bcf", "x.pt", "train", 2, 0, tmp_path / "bcf", extra_overrides=extra)
+    table.evaluate_cell(table_config_dir(), "panda", "prior", None, "high", 2, 0, tmp_path / "prior", extra_overrides=extra)
+    for cell in ("bcf", "prior"):
+        env = seen[str(tmp_path / cell)]["env"]
+        assert env["velocity_cap"] is None and env["goal_manipulability_weight"] == 0
+    assert seen[str(tmp_path / "prior")]["env"]["goal_region"]["z"] == [0.6, 0.75]  # the set's own overrides stay
+
+
+def test_an_evaluation_at_another_action_scale_warns_naming_the_key():
+    from bcf_trl.evaluate_cli import warn_on_action_scale_change
+
+    with pytest.warns(UserWarning, match=r"env\.velocity_cap: evaluating at 1\.0, the checkpoint trained at None"):
+        assert warn_on_action_scale_change({"velocity_cap": None}, {"velocity_cap": 1.0}) == ["velocity_cap"]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert warn_on_action_scale_change({"velocity_cap": 1.0}, {"velocity_cap": 1.0}) == []

@@ -72,6 +72,7 @@ def evaluate_cell(
     out_dir: str | Path,
     prior: str | None = None,
     deploy_sigma_d: float | None = None,
+    extra_overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
     """One evaluation of one controller on one condition set; writes ``out_dir/eval.json``.
 
@@ -87,6 +88,8 @@ def evaluate_cell(
         prior: with ``algo="prior"``, which controller (``prior=<name>``); None: the task's default prior.
         deploy_sigma_d: the prior's std floor at deployment instead of the checkpoint's (``deploy_sigma_d``
             of ``recipes/evaluate.py``); None keeps it.
+        extra_overrides: more overrides of ``recipes/evaluate.py`` for every cell (e.g.
+            ``env.velocity_cap=null`` for controllers trained at another action scale).
 
     Returns:
         The evaluation's result (what ``eval.json`` holds).
@@ -101,6 +104,7 @@ def evaluate_cell(
     overrides += [f"episodes={episodes}", f"seed={seed}", "progress=false", *condition_overrides(env, condition)]
     if deploy_sigma_d is not None and algo != "prior":
         overrides.append(f"deploy_sigma_d={deploy_sigma_d}")
+    overrides += list(extra_overrides)
     cfg = compose_config(Path(config_dir), "evaluate", overrides)
     return run_evaluation(cfg, out_dir)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,30 @@ from bcf_trl.exceptions import ConfigError
 from bcf_trl.training import make_task_env
 
 
+# Env options that change what an action means: a policy evaluated under other values acts at another scale.
+ACTION_SCALE_KEYS = ("velocity_cap",)
+
+
+def warn_on_action_scale_change(trained_env: Mapping[str, Any], eval_env: Mapping[str, Any]) -> list[str]:
+    """Warns (one line each) where the evaluation's env scales actions unlike the training env.
+
+    Args:
+        trained_env: the checkpoint's ``env`` configuration.
+        eval_env: the evaluation's.
+
+    Returns:
+        The keys that differ.
+    """
+    changed = [k for k in ACTION_SCALE_KEYS if k in eval_env and trained_env.get(k) != eval_env.get(k)]
+    for key in changed:
+        warnings.warn(
+            f"env.{key}: evaluating at {eval_env.get(key)!r}, the checkpoint trained at {trained_env.get(key)!r}; "
+            f"its actions mean other joint speeds here (pass env.{key}={trained_env.get(key)} to match)",
+            stacklevel=2,
+        )
+    return changed
+
+
 def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """The configuration the agent is built from, and the checkpoint state (None for algo=prior)."""
     if not get_algorithm(cfg["algo"]["name"]).trainable:
@@ -26,6 +51,7 @@ def _eval_config(cfg: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
     if not cfg.get("checkpoint"):
         raise ConfigError("checkpoint: required unless algo=prior (e.g. checkpoint=runs/.../checkpoint.pt)")
     state = load_checkpoint(cfg["checkpoint"], expect_env=cfg["env"]["name"])
+    warn_on_action_scale_change(state["config"]["env"], cfg["env"])
     # The agent is the checkpoint's; the evaluation conditions (and a deployment's own sigma_d) are the caller's.
     agent_cfg = with_deploy_sigma_d({**state["config"], "env": cfg["env"]}, cfg.get("deploy_sigma_d"))
     validate_task(agent_cfg)

@@ -15,11 +15,12 @@ env:
     z:
     - 0.15
     - 0.6
-  velocity_cap: null
+  velocity_cap: 1.0
   init_spread: 1.0
   init_joint_margin: 0.2
   init_table_clearance: 0.05
   init_max_tries: 10000
+  goal_manipulability_weight: 10.0
 algo:
   name: prior
   members: 10
@@ -63,7 +64,7 @@ network:
 optim:
   batch_size: 100
   utd: 1.0
-  lr: 0.001
+  lr: 0.0003
   gamma: 0.99
   polyak: 0.995
   alpha_init: 1.0
@@ -96,6 +97,7 @@ logger:
   every_frames: 500
   experiment: null
 checkpoint: null
+deploy_sigma_d: null
 episodes: 20
 video: false
 video_episode: 0

@@ -151,6 +151,7 @@ hydra:
       prior: rrmc
       algo: prior
       env: panda
+      optim_env: panda
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -1,0 +1,5 @@
+- env=panda
+- algo=prior
+- prior=mmc
+- episodes=20
+- seed=12345

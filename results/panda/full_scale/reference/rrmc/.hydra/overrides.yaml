@@ -1,0 +1,5 @@
+- env=panda
+- algo=prior
+- prior=rrmc
+- episodes=20
+- seed=12345
