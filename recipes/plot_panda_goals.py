@@ -24,6 +24,8 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, required=True, help="a BCF deploy file or checkpoint of env=panda")
     parser.add_argument("--sets", nargs="+", default=["train", "behind"], help="condition sets, one row each")
     parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episode (episode 0 of each set)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                        help="overrides of recipes/evaluate.py (e.g. env.velocity_cap=null for a file trained at that scale)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     if not args.checkpoint.is_file():
@@ -31,7 +33,7 @@ def main() -> None:
     with one_line_errors():
         from bcf_trl.panda_goal_figure import plot_goals
 
-        png, numbers = plot_goals(CONFIG_DIR, args.checkpoint, args.sets, args.seed, args.out)
+        png, numbers = plot_goals(CONFIG_DIR, args.checkpoint, args.sets, args.seed, args.out, args.overrides)
     result = {"figure": str(png), "checkpoint": str(args.checkpoint), "seed": args.seed, "goals": numbers}
     png.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result))

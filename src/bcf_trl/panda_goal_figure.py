@@ -29,10 +29,15 @@ from bcf_trl.evaluation import evaluate_modes  # noqa: E402
 MODES = ("prior", "policy", "bcf")
 
 
-def region_rollouts(config_dir: str | Path, checkpoint: str | Path, condition: str, seed: int) -> tuple[Any, dict[str, Any]]:
-    """``(env, {mode: rollout})`` of episode 0 of a condition set (``train``, ``behind``, ``high``)."""
+def region_rollouts(
+    config_dir: str | Path, checkpoint: str | Path, condition: str, seed: int, extra_overrides: Sequence[str] = ()
+) -> tuple[Any, dict[str, Any]]:
+    """``(env, {mode: rollout})`` of episode 0 of a condition set (``train``, ``behind``, ``high``).
+
+    ``extra_overrides`` are more ``recipes/evaluate.py`` overrides (e.g. ``env.velocity_cap=null``).
+    """
     overrides = ["env=panda", f"checkpoint={checkpoint}", f"modes=[{','.join(MODES)}]", "episodes=1", f"seed={seed}",
-                 "progress=false", *condition_overrides("panda", condition)]
+                 "progress=false", *condition_overrides("panda", condition), *extra_overrides]
     cfg = compose_config(Path(config_dir), "evaluate", overrides)
     _, env, agent, modes = prepare_evaluation(cfg)
     _, rollouts = evaluate_modes(env, agent.policy, modes, seed=seed, keep_rollouts=True)
@@ -71,13 +76,14 @@ def goal_summary(rollouts: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def plot_goals(
-    config_dir: str | Path, checkpoint: str | Path, conditions: Sequence[str], seed: int, out_png: str | Path
+    config_dir: str | Path, checkpoint: str | Path, conditions: Sequence[str], seed: int, out_png: str | Path,
+    extra_overrides: Sequence[str] = (),
 ) -> tuple[Path, dict[str, Any]]:
     """Writes the figure (one row per condition set) and returns its path and each goal's numbers."""
     fig, axes = plt.subplots(len(conditions), 2, figsize=(12, 4 * len(conditions)), squeeze=False)
     numbers: dict[str, Any] = {}
     for (ax_m, ax_s), condition in zip(axes, conditions):
-        env, rollouts = region_rollouts(config_dir, checkpoint, condition, seed)
+        env, rollouts = region_rollouts(config_dir, checkpoint, condition, seed, extra_overrides)
         goal = draw_panda_goal(ax_m, ax_s, env, rollouts, 0)
         region = "training region" if condition == "train" else f"out of distribution ({condition})"
         ax_m.set_title(f"{region}: goal{goal_text(goal)}", fontsize=10)

@@ -11,8 +11,8 @@ goal_region:                  # base frame, metres; the paper's training region 
   z: [0.15, 0.6]
 velocity_cap: 1.0             # rad/s that action 1 means on every joint (null: the Panda's limits, 2.175-2.61);
                               # the paper's code commands [-1, 1] rad/s. At the limits, the fused exploration
-                              # noise moves the flange several cm a step and training holds the goal 2-4x less
-                              # (docs/RESULTS.md, "The reacher's action scale")
+                              # noise moves the flange cm a step, and training spends a quarter as many steps
+                              # at the goal (docs/RESULTS.md, "The reacher's action scale")
 init_spread: 1.0             # rad around the ready pose (null: the whole range)
 init_joint_margin: 0.2        # rad kept from each joint limit at reset
 init_table_clearance: 0.05    # m kept between every link and the table at reset
