@@ -59,6 +59,12 @@ def dh_jacobian(q: np.ndarray, h: float = 1e-6) -> np.ndarray:
     return jac
 
 
+def dh_manipulability(q: np.ndarray) -> float:
+    """Yoshikawa's manipulability sqrt(det(J J^T)) of the DH Jacobian."""
+    jac = dh_jacobian(q)
+    return math.sqrt(np.linalg.det(jac @ jac.T))
+
+
 def random_configurations(n: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(Q_MIN, Q_MAX, size=(n, 7))
 
@@ -106,8 +112,7 @@ def test_reward_is_manipulability_of_the_dh_jacobian() -> None:
     out = env.step(td)["next"]
     for i in range(4):
         q = out["sensors", "qpos"][i].double().numpy()
-        jac = dh_jacobian(q)
-        expected = math.sqrt(np.linalg.det(jac @ jac.T))
+        expected = dh_manipulability(q)
         assert out["reward"][i, 0].item() == pytest.approx(expected, rel=1e-4)
         assert out["manipulability"][i, 0].item() == pytest.approx(expected, rel=1e-4)
 
@@ -125,8 +130,7 @@ def test_reward_at_the_goal_is_one_plus_weighted_manipulability(weight: float) -
     for i in range(2):
         q = out["sensors", "qpos"][i].double().numpy()
         assert np.linalg.norm(dh_flange(q)[:3, 3] - ready_flange) < 0.05
-        jac = dh_jacobian(q)
-        expected = 1.0 + weight * math.sqrt(np.linalg.det(jac @ jac.T))
+        expected = 1.0 + weight * dh_manipulability(q)
         assert out["goal_reached"][i, 0].item()
         assert out["reward"][i, 0].item() == pytest.approx(expected, rel=1e-5)
 
