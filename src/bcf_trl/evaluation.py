@@ -24,6 +24,28 @@ def _mean_or_none(rollout: TensorDictBase, key: str) -> float | None:
     return float(rollout.get(key).float().mean()) if key in rollout.keys() else None
 
 
+def ensemble_std_parts(rollout: TensorDictBase) -> dict[str, float | None]:
+    """The ensemble's pre-squash std over a rollout, and its two parts, each averaged over joints and steps.
+
+    The mixture's variance per action is the members' mean variance plus the variance of their means
+    (``policy_scale**2 = own**2 + disagreement**2``). The first part is what each member's entropy
+    term leaves; the second, the members' disagreement, is the one that should grow off the data.
+
+    Returns:
+        ``policy_std_mean`` (the mixture's std), ``members_own_std_mean`` (root mean square of the
+        members' stds) and ``members_disagreement_mean`` (std of the members' means); each ``None``
+        where the rollout has no ensemble (the prior mode, a single-agent baseline).
+    """
+    keys = ("policy_std_mean", "members_own_std_mean", "members_disagreement_mean")
+    if "ensemble_loc" not in rollout.keys():
+        return dict.fromkeys(keys)
+    loc, scale = rollout.get("ensemble_loc"), rollout.get("ensemble_scale")  # [*batch, T, M, act]
+    own = scale.square().mean(-2).sqrt()
+    disagreement = loc.std(-2, unbiased=False)
+    mixture = (own.square() + disagreement.square()).sqrt()
+    return dict(zip(keys, (float(mixture.mean()), float(own.mean()), float(disagreement.mean()))))
+
+
 @torch.no_grad()
 def rollout_mode(env: EnvBase, policy: BCFPolicy, mode: str, seed: int) -> TensorDictBase:
     """One deterministic episode per world of ``env`` in deploy mode ``mode``."""
@@ -65,7 +87,9 @@ def evaluate_modes(
         to the prior), ``prior_invalid_rate`` (share of steps whose prior was
         NaN / inf, acted on the policy alone), ``safe_stop_rate`` (share of
         steps that executed the zero command because neither was usable) and
-        ``prior_share_mean``, each ``None`` where the policy does not write it.
+        ``prior_share_mean``, each ``None`` where the policy does not write it, and the
+        ensemble's std and its parts (:func:`ensemble_std_parts`). Like ``prior_share_mean``
+        they average every step of the rollout, those after a world's first episode too.
     """
     summaries: dict[str, dict[str, Any]] = {}
     rollouts: dict[str, TensorDictBase] = {}
@@ -76,6 +100,7 @@ def evaluate_modes(
         for flag in ("prior_invalid", "safe_stop"):
             summary[f"{flag}_rate"] = _mean_or_none(rollout, flag)
         summary["prior_share_mean"] = _mean_or_none(rollout, "prior_share")
+        summary.update(ensemble_std_parts(rollout))
         summaries[mode] = summary
         if keep_rollouts:
             rollouts[mode] = rollout
