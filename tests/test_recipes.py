@@ -19,11 +19,14 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 TRAIN = REPO / "recipes" / "bcf_sac.py"
 EVALUATE = REPO / "recipes" / "evaluate.py"
+# The default configuration's runs: past the 1000-frame warm-up, so that 200 full-size updates of
+# every loss run, and short enough to keep the suite's two default runs to about 20 s each.
+DEFAULT_RUN_FRAMES = 1200
 RUN_FILES = ("config.yaml", "metrics.csv", "learning_curve.png", "checkpoint.pt", "eval.json")
 NAV_KEYS = {"success_rate", "spl", "steps_mean", "steps_std", "collision_rate"}
 PANDA_KEYS = {"success_rate", "manipulability_mean", "final_manipulability_mean", "collision_rate", "joint_limit_rate"}
 
-# Small networks and evaluations keep each run to seconds; the defaults are exercised by the 1500-frame runs.
+# Small networks and evaluations keep each run to seconds; the defaults are exercised by the DEFAULT_RUN_FRAMES runs.
 TINY = [
     "members=2",
     "network.actor_hidden=[32,32]",
@@ -56,16 +59,16 @@ def last_json(stdout: str) -> dict:
 
 @pytest.fixture(scope="module")
 def nav_run(tmp_path_factory) -> Path:
-    """The acceptance run: default configuration, 1500 frames."""
+    """The default configuration, DEFAULT_RUN_FRAMES frames."""
     run_dir = tmp_path_factory.mktemp("nav_run")
-    run(TRAIN, "env=nav", "collector.total_frames=1500", f"hydra.run.dir={run_dir}", "progress=false")
+    run(TRAIN, "env=nav", f"collector.total_frames={DEFAULT_RUN_FRAMES}", f"hydra.run.dir={run_dir}", "progress=false")
     return run_dir
 
 
 @pytest.fixture(scope="module")
 def panda_run(tmp_path_factory) -> Path:
     run_dir = tmp_path_factory.mktemp("panda_run")
-    run(TRAIN, "env=panda", "collector.total_frames=1500", f"hydra.run.dir={run_dir}", "progress=false")
+    run(TRAIN, "env=panda", f"collector.total_frames={DEFAULT_RUN_FRAMES}", f"hydra.run.dir={run_dir}", "progress=false")
     return run_dir
 
 
@@ -75,13 +78,13 @@ def test_training_leaves_the_run_folder(fixture, keys, request):
     for name in RUN_FILES:
         assert (run_dir / name).is_file() and (run_dir / name).stat().st_size > 0, name
     result = json.loads((run_dir / "eval.json").read_text())
-    assert result["frames"] == 1500
+    assert result["frames"] == DEFAULT_RUN_FRAMES
     assert set(result["modes"]) == {"policy", "bcf", "prior"}
     for summary in result["modes"].values():
         assert keys <= set(summary)
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False)
-    assert state["frames"] == 1500
-    assert state["buffer"]["rows"].batch_size[0] == 1500  # every collected transition is kept
+    assert state["frames"] == DEFAULT_RUN_FRAMES
+    assert state["buffer"]["rows"].batch_size[0] == DEFAULT_RUN_FRAMES  # every collected transition is kept
     # Each task's own learning rate (optim_env/<env>.yaml) is the one the run trained with: in its
     # saved configuration and in the optimiser's state.
     lr = {"nav_run": 1e-3, "panda_run": 3e-4}[fixture]
