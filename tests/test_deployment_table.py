@@ -143,3 +143,21 @@ def test_an_evaluation_at_another_action_scale_warns_naming_the_key():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert warn_on_action_scale_change({"velocity_cap": 1.0}, {"velocity_cap": 1.0}) == []
+
+
+def test_arbitration_columns_are_reported_for_the_fused_mode_only(tmp_path):
+    shares = [0.2, 0.6]  # BCF's prior share per seed
+    for seed, share in enumerate(shares):
+        bcf = {**_nav(0.9, 1.0), "prior_share_mean": share, "policy_std_mean": 1.0 + seed, "members_own_std_mean": 0.9,
+               "members_disagreement_mean": 0.1 * (seed + 1)}
+        policy = {**_nav(0.5, 0.5), "prior_share_mean": 0.99, "policy_std_mean": 7.0}  # the fusion does not act here
+        _write(tmp_path, ["bcf", f"seed{seed}", "unseen"], {"policy": policy, "bcf": bcf})
+    _write(tmp_path, ["bcf", "seed2", "unseen"], {"policy": _nav(0.5, 0.5), "bcf": _nav(0.9, 1.0)})  # logged before the columns
+    rows = {r["mode"]: r for r in aggregate(read_cells(tmp_path))}
+    # A seed without the column is left out of its mean, not counted as zero.
+    assert np.isclose(rows["bcf"]["prior_share_mean_mean"], np.mean(shares)) and np.isclose(rows["bcf"]["prior_share_mean_std"], np.std(shares))
+    assert np.isclose(rows["bcf"]["members_disagreement_mean_mean"], 0.15)
+    assert rows["policy"]["prior_share_mean_mean"] is None and rows["policy"]["policy_std_mean_mean"] is None
+    table = write_tables(tmp_path)["table"].read_text()
+    assert "| prior_share_mean | policy_std_mean | members_own_std_mean | members_disagreement_mean |" in table
+    assert "| bcf (bcf) | 3 | " in table and "0.400 ± 0.200 | 1.500 ± 0.500 | 0.900 ± 0.000 | 0.150 ± 0.050 |" in table

@@ -47,6 +47,17 @@ METRICS: dict[str, tuple[str, ...]] = {
     "panda": ("manipulability_mean", "final_manipulability_mean", "success_rate", "collision_rate", "joint_limit_rate"),
 }
 
+# How a fused controller arbitrated, on the rows of BCF's own deploy mode only (elsewhere the fusion is not what
+# acts): the prior's share of the fused precision, the ensemble's std and its two parts
+# (bcf_trl.evaluation.ensemble_std_parts). Evaluations written before these were logged show a dash.
+ARBITRATION_METRICS: tuple[str, ...] = ("prior_share_mean", "policy_std_mean", "members_own_std_mean", "members_disagreement_mean")
+ARBITRATION_MODE = "bcf"
+
+
+def columns(env: str) -> tuple[str, ...]:
+    """The table's metric columns of task ``env``: the task's own, then the arbitration ones."""
+    return (*METRICS[env], *ARBITRATION_METRICS)
+
 
 def condition_overrides(env: str, condition: str) -> list[str]:
     """The ``env.*`` overrides of condition set ``condition`` on task ``env``.
@@ -145,7 +156,10 @@ def aggregate(cells: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for condition, algo, mode in keys:
         group = [c for c in cells if c["set"] == condition and c["algo"] == algo and mode in c["modes"]]
         row: dict[str, Any] = {"set": condition, "algo": algo, "mode": mode, "seeds": len(group), "episodes": group[0]["episodes"]}
-        for metric in METRICS[env]:
+        for metric in columns(env):
+            if metric in ARBITRATION_METRICS and mode != ARBITRATION_MODE:
+                row[f"{metric}_mean"] = row[f"{metric}_std"] = None
+                continue
             values = np.array([math.nan if c["modes"][mode].get(metric) is None else c["modes"][mode][metric] for c in group], dtype=float)
             finite = values[np.isfinite(values)]
             row[f"{metric}_mean"] = float(finite.mean()) if finite.size else None
@@ -167,10 +181,10 @@ def format_markdown(rows: Sequence[Mapping[str, Any]], env: str) -> str:
     """The rows as a markdown table per condition set: ``mean +- std`` over seeds."""
     lines = []
     for condition in dict.fromkeys(r["set"] for r in rows):
-        lines += [f"**{condition}**", "", "| controller | seeds | " + " | ".join(METRICS[env]) + " |", "|---|---|" + "---|" * len(METRICS[env])]
+        lines += [f"**{condition}**", "", "| controller | seeds | " + " | ".join(columns(env)) + " |", "|---|---|" + "---|" * len(columns(env))]
         for row in (r for r in rows if r["set"] == condition):
             cells = []
-            for metric in METRICS[env]:
+            for metric in columns(env):
                 mean, std = row[f"{metric}_mean"], row[f"{metric}_std"]
                 cells.append("-" if mean is None else (f"{mean:.3f}" if row["seeds"] == 1 else f"{mean:.3f} ± {std:.3f}"))
             name = row_name(row["algo"], row["mode"])
@@ -192,5 +206,5 @@ def write_tables(root: str | Path) -> dict[str, Path]:
 
 
 __all__ = [
-    "CONDITION_SETS", "METRICS", "aggregate", "condition_overrides", "evaluate_cell", "format_markdown", "read_cells", "row_name", "write_tables",
+    "ARBITRATION_METRICS", "CONDITION_SETS", "METRICS", "aggregate", "columns", "condition_overrides", "evaluate_cell", "format_markdown", "read_cells", "row_name", "write_tables",
 ]
