@@ -1,6 +1,0 @@
-- env=panda
-- checkpoint=results/panda/budget/bcf_50k_seed0/policy.pt
-- episodes=50
-- seed=0
-- progress=false
-- env.goal_region.x=[-0.6,-0.3]
