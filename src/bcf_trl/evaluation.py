@@ -34,7 +34,8 @@ def ensemble_std_parts(rollout: TensorDictBase) -> dict[str, float | None]:
     Returns:
         ``policy_std_mean`` (the mixture's std), ``members_own_std_mean`` (root mean square of the
         members' stds) and ``members_disagreement_mean`` (std of the members' means); each ``None``
-        where the rollout has no ensemble (the prior mode, a single-agent baseline).
+        where the rollout has no ensemble (the prior mode). A single-agent baseline is an ensemble of
+        one: its disagreement is 0.
     """
     keys = ("policy_std_mean", "members_own_std_mean", "members_disagreement_mean")
     if "ensemble_loc" not in rollout.keys():
