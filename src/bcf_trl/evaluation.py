@@ -43,7 +43,8 @@ def ensemble_std_parts(rollout: TensorDictBase) -> dict[str, float | None]:
     loc, scale = rollout.get("ensemble_loc"), rollout.get("ensemble_scale")  # [*batch, T, M, act]
     own = scale.square().mean(-2).sqrt()
     disagreement = loc.std(-2, unbiased=False)
-    mixture = (own.square() + disagreement.square()).sqrt()
+    # The mixture's std as the policy computed and fused it (non-finite members masked there).
+    mixture = rollout.get("policy_scale")
     return dict(zip(keys, (float(mixture.mean()), float(own.mean()), float(disagreement.mean()))))
 
 

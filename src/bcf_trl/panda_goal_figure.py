@@ -21,10 +21,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bcf_trl.config_compose import compose_config  # noqa: E402
-from bcf_trl.deployment_plots import draw_panda_goal, episode_end, goal_text, policy_std  # noqa: E402
+from bcf_trl.deployment_plots import draw_panda_goal, episode_end, goal_text  # noqa: E402
 from bcf_trl.deployment_table import condition_overrides  # noqa: E402
 from bcf_trl.evaluate_cli import prepare_evaluation  # noqa: E402
-from bcf_trl.evaluation import evaluate_modes  # noqa: E402
+from bcf_trl.evaluation import ensemble_std_parts, evaluate_modes  # noqa: E402
 
 MODES = ("prior", "policy", "bcf")
 
@@ -62,14 +62,9 @@ def goal_summary(rollouts: Mapping[str, Any]) -> dict[str, Any]:
     if "bcf" in rollouts:
         bcf = rollouts["bcf"]
         end = episode_end(bcf, 0)
-        out["bcf"]["policy_std_mean"] = float(policy_std(bcf, 0, end).mean())
         out["bcf"]["prior_share_mean"] = float(bcf.get("prior_share")[0, : end + 1].mean())
-        # The mixture's std has two parts: the members' own std (what each member's entropy term
-        # leaves) and their disagreement (the epistemic part, the one that should grow off the data).
-        loc = bcf.get("ensemble_loc")[0, : end + 1]  # [T, M, act]
-        scale = bcf.get("ensemble_scale")[0, : end + 1]
-        out["bcf"]["members_own_std_mean"] = float(scale.square().mean(-2).sqrt().mean())
-        out["bcf"]["members_disagreement_mean"] = float(loc.std(-2, unbiased=False).mean())
+        # The mixture's std and its two parts over the episode (bcf_trl.evaluation.ensemble_std_parts).
+        out["bcf"].update(ensemble_std_parts(bcf[0, : end + 1]))
     goal = next(iter(rollouts.values())).get(("sensors", "goal_pos"))[0, 0].numpy()
     out["goal"] = [float(v) for v in goal]
     return out
