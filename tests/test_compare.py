@@ -18,7 +18,7 @@ COMPARE = REPO / "recipes" / "compare.py"
 
 def test_compare_writes_the_learning_curves_and_the_summary_table(tmp_path):
     overrides = [o for o in FAST if not o.startswith("eval.every_frames")] + ["eval.every_frames=500", "plot=false"]
-    command = [sys.executable, str(COMPARE), "--env", "nav", "--algos", "bcf", "sac", "--seeds", "0", "1", "--frames", "1000", "--out", str(tmp_path), "--", *overrides]
+    command = [sys.executable, str(COMPARE), "--env", "nav", "--algos", "bcf", "sac", "--seeds", "0", "1", "--frames", "1000", "--out", str(tmp_path), "--jobs", "2", "--", *overrides]
     proc = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = {row["algo"]: row for row in last_json(proc.stdout)}
@@ -65,6 +65,17 @@ def test_compare_writes_the_learning_curves_and_the_summary_table(tmp_path):
     # Finished runs are not repeated: a second call only re-plots.
     again = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=300)
     assert again.returncode == 0 and "bcf_sac.py" not in again.stdout
+
+
+def test_a_failed_run_stops_the_comparison_with_one_line_naming_it(tmp_path):
+    # The run fails on its override at once: the comparison names the run and the reason in one line.
+    command = [sys.executable, str(COMPARE), "--env", "nav", "--algos", "sac", "--seeds", "0", "--frames", "1000", "--out", str(tmp_path), "--jobs", "2", "--", "optim.lrr=0.1"]
+    proc = subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: sac seed 0: training failed:") and "optim.lrr" in lines[0], proc.stderr
+    bad_jobs = subprocess.run([*command[:-4], "--jobs", "0"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert bad_jobs.returncode == 2 and bad_jobs.stderr.strip() == "error: --jobs: must be >= 1, got 0"
 
 
 def test_the_shipped_seed_is_the_best_training_time_evaluation():
