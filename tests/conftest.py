@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
+
+# Under pytest-xdist (the README's `-n 2`) each worker is one process per core: a second
+# intra-op thread in each would only contend for the other worker's core.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    torch.set_num_threads(1)
 
 
 def compose_config(*overrides: str) -> dict:
