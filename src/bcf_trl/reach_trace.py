@@ -24,7 +24,6 @@ from torchrl.envs.utils import step_mdp
 from bcf_trl.checkpoint import load_checkpoint
 from bcf_trl.deploy import frame_sensors, load
 from bcf_trl.envs import make_env
-from bcf_trl.envs.panda.kinematics import Q_MAX, Q_MIN
 
 LIMIT_TOLERANCE = 1e-5  # rad: a joint this close to its limit at a joint-limit end is named as the one there
 
@@ -53,7 +52,7 @@ def trace_episode(deployed: Any, env: Any, episode_seed: int, mode: str) -> dict
                 q = td["next", "sensors", "qpos"].double().numpy().reshape(-1)
                 # The env clips q to the limit it crossed; its float32 sensor reads that limit to ~1e-7 rad.
                 # Joints are 1-based, as the Panda's are named.
-                at_limit = (q <= np.asarray(Q_MIN) + LIMIT_TOLERANCE) | (q >= np.asarray(Q_MAX) - LIMIT_TOLERANCE)
+                at_limit = (q <= env.q_min + LIMIT_TOLERANCE) | (q >= env.q_max - LIMIT_TOLERANCE)
                 limit_joints = [int(j) + 1 for j in np.flatnonzero(at_limit)]
             elif bool(td["next", "collision"]):
                 end = "collision"
@@ -112,7 +111,7 @@ def trace(
     summary["reached_ever_rate"] = float(np.mean([r["first_reach_step"] is not None for r in rows]))
     summary["reached_at_end_rate"] = float(np.mean([r["reached_at_end"] for r in rows]))
     summary["ends"] = {end: sum(r["end"] == end for r in rows) for end in ("time limit", "joint limit", "collision")}
-    summary["limit_joint_counts"] = {str(j): sum(j in r["limit_joints"] for r in rows) for j in range(1, len(Q_MIN) + 1)}
+    summary["limit_joint_counts"] = {str(j): sum(j in r["limit_joints"] for r in rows) for j in range(1, len(env.q_min) + 1)}
     return {"checkpoint": checkpoint, "mode": mode, "episodes": episodes, "seed": seed, "goal_region": env_cfg["goal_region"], "sigma_d": sigma_d, "summary": summary, "per_episode": rows}
 
 
