@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import sys
 from collections.abc import Iterator, Mapping, Sequence
@@ -25,6 +26,12 @@ def one_line_errors() -> Iterator[None]:
         yield
     except BCFError as err:
         fail(str(err))
+
+
+def add_evaluate_overrides(parser: argparse.ArgumentParser, example: str) -> None:
+    """``--set KEY=VALUE ...``: overrides of recipes/evaluate.py, passed to every evaluation the recipe runs (``args.overrides``)."""
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
+                        help=f"overrides of recipes/evaluate.py (e.g. {example})")
 
 
 def check_overrides(argv: Sequence[str], config_name: str) -> None:

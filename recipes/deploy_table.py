@@ -25,7 +25,7 @@ import json
 import sys
 from pathlib import Path
 
-from cli import fail, one_line_errors
+from cli import add_evaluate_overrides, fail, one_line_errors
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 
@@ -54,8 +54,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="the prior's std floor at deployment for every trained controller (default: each checkpoint's)")
     parser.add_argument("--references", nargs="*", default=[], metavar="PRIOR",
                         help="other controllers of the task evaluated as reference rows (e.g. mmc on panda), into OUT/prior_<name>/")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
-                        help="overrides of recipes/evaluate.py for every evaluation (e.g. env.velocity_cap=null)")
+    add_evaluate_overrides(parser, "env.velocity_cap=null")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 

@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from cli import fail, one_line_errors
+from cli import add_evaluate_overrides, fail, one_line_errors
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 
@@ -24,8 +24,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, required=True, help="a BCF deploy file or checkpoint of env=panda")
     parser.add_argument("--sets", nargs="+", default=["train", "behind"], help="condition sets, one row each")
     parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episode (episode 0 of each set)")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="overrides",
-                        help="overrides of recipes/evaluate.py (e.g. env.velocity_cap=null for a file trained at that scale)")
+    add_evaluate_overrides(parser, "env.velocity_cap=null for a file trained at that scale")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     if not args.checkpoint.is_file():

@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 TRAIN = REPO / "recipes" / "bcf_sac.py"
 EVALUATE = REPO / "recipes" / "evaluate.py"
 # The default configuration's runs: past the 1000-frame warm-up, so that 200 full-size updates of
-# every loss run; 300 fewer than before, for CI's time.
+# every loss run; no more, for CI's time.
 DEFAULT_RUN_FRAMES = 1200
 RUN_FILES = ("config.yaml", "metrics.csv", "learning_curve.png", "checkpoint.pt", "eval.json")
 NAV_KEYS = {"success_rate", "spl", "steps_mean", "steps_std", "collision_rate"}
