@@ -45,6 +45,8 @@ optim:
                            # value on nav (members certain enough to take over from the prior) and -|A| on panda
   bc_weight: ${algo.bc_weight} # behaviour term of each member's actor toward the executed action (TD3+BC's form);
                            # algo/bcf.yaml: 0.4 (docs/RESULTS.md, "Making BCF learn"); the baselines: 0, their published form
+  bc_schedule: []          # [[frames, weight], ...]: the term's weight steps to `weight` once more than `frames` are
+                           # collected (the reacher's best measured: [[50000, 0.1], [80000, 0.0]], docs/RESULTS.md)
   n_steps: 10              # n-step TD targets (1: SAC's one-step target); cut at episode ends and batch ends
   warmup_frames: 1000      # frames collected before the first update
   random_frames: ${algo.random_frames}  # frames of uniform random actions first (sac: 1000, the others: 0)

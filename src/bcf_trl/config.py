@@ -18,6 +18,7 @@ from bcf_trl.exceptions import ConfigError
 from bcf_trl.fusion import PRIOR_SPACES
 from bcf_trl.policies import DEPLOY_MODES
 from bcf_trl.priors import PRIOR_NAMES
+from bcf_trl.schedules import StepSchedule
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 
@@ -136,6 +137,7 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
         _number(cfg, "optim.target_entropy", float("-inf"), low_open=True)
     _integer(cfg, "optim.n_steps", 1)
     _number(cfg, "optim.bc_weight", 0.0, low_open=False)
+    schedule = StepSchedule.from_config(_get(cfg, "optim.bc_weight"), cfg["optim"].get("bc_schedule"), "optim.bc_schedule")
     _integer(cfg, "optim.warmup_frames", 0)
     _integer(cfg, "optim.random_frames", 0)
     _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))
@@ -161,6 +163,11 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
     snapshots = cfg.get("snapshot_at_frames") or []
     if not isinstance(snapshots, (list, tuple)) or not all(isinstance(n, int) and not isinstance(n, bool) for n in snapshots):
         raise ConfigError(f"snapshot_at_frames: expected a list of frame counts, got {snapshots!r}")
+    for start, _ in schedule.steps:
+        if start >= cfg["collector"]["total_frames"]:
+            raise ConfigError(
+                f"optim.bc_schedule: the step at {start} frames is not before collector.total_frames ({cfg['collector']['total_frames']}); it would never apply"
+            )
     for n in snapshots:
         if not 1 <= n <= cfg["collector"]["total_frames"]:
             raise ConfigError(f"snapshot_at_frames: {n} is outside 1..collector.total_frames ({cfg['collector']['total_frames']}); it would never be written")

@@ -49,9 +49,11 @@ from bcf_trl.diagnostics import critic_diagnostics
 from bcf_trl.envs import make_env
 from bcf_trl.evaluation import evaluate_modes, format_table
 from bcf_trl.export import agent_deploy_state, write_deploy_file
+from bcf_trl.losses import EnsembleSACLoss
 from bcf_trl.metrics_log import MetricsCSV
 from bcf_trl.plotting import plot_learning_curve
 from bcf_trl.returns import n_step_transitions
+from bcf_trl.schedules import StepSchedule
 from bcf_trl.update import UpdateStep
 
 __all__ = ["TRANSITION_KEYS", "Trainer", "make_replay_buffer", "make_task_env", "make_training_env"]
@@ -148,6 +150,9 @@ class Trainer:
         if agent.env_transform is not None:
             self.train_env = TransformedEnv(self.train_env, agent.env_transform())
         self.update_step = UpdateStep.from_config(cfg["optim"], agent.loss, agent.optimiser, agent.target_updater)
+        self.bc_schedule = StepSchedule.from_config(cfg["optim"]["bc_weight"], cfg["optim"].get("bc_schedule"), "optim.bc_schedule")
+        if self.bc_schedule.steps and not isinstance(agent.loss, EnsembleSACLoss):
+            raise ConfigError(f"optim.bc_schedule: algo={cfg['algo']['name']}'s loss has no behaviour term to schedule")
         self.buffer = make_replay_buffer(cfg, self.run_dir)
         self.frames = 0
         self.updates = 0
@@ -377,6 +382,8 @@ class Trainer:
                     update_credit += utd * flat.numel()
                     count = int(update_credit)
                     update_credit -= count
+                    if self.bc_schedule.steps:
+                        self.agent.loss.bc_weight = self.bc_schedule.value(self.frames)
                     losses = self._update(count) if count else {}
                     if count and self.cfg["collector"]["workers"] > 1:
                         # Worker processes act with their own copy of the policy.
@@ -387,6 +394,8 @@ class Trainer:
                     elapsed = time.perf_counter() - started
                     row["time/elapsed_s"] = elapsed
                     row["time/frames_per_s"] = (self.frames - start_frames) / elapsed
+                    if self.bc_schedule.steps:
+                        row["train/bc_weight"] = self.bc_schedule.value(self.frames)
                     self._log(row)
                 if self.frames % cfg["eval"]["every_frames"] == 0:
                     summaries = self._evaluate_and_log()

@@ -149,6 +149,8 @@ def build(cfg: Mapping[str, Any], env: EnvBase) -> Agent:
     """One SAC agent with the KL term of ``algo.target_kl`` / ``algo.beta_init``."""
     if cfg["optim"].get("bc_weight", 0.0):
         raise ConfigError(f"optim.bc_weight: algo=kl's actor loss has the KL term instead (use 0), got {cfg['optim']['bc_weight']}")
+    if any(weight for _, weight in cfg["optim"].get("bc_schedule") or []):
+        raise ConfigError(f"optim.bc_schedule: algo=kl's actor loss has the KL term instead (no weight above 0), got {cfg['optim']['bc_schedule']}")
     target_kl = algo_number(cfg, "target_kl", 0.0, low_open=True)
     beta_init = algo_number(cfg, "beta_init", 0.0, low_open=True)
     actor_network, actor, loss = build_sac_parts(cfg, env, KLRegularisedSACLoss, target_kl=target_kl, beta_init=beta_init)
