@@ -29,7 +29,8 @@ def main() -> None:
 
     shipped = {}
     for algo in args.algos:
-        runs = [r for r in find_runs(args.runs) if r["algo"] == algo]
+        # By folder, as deploy_table.py and plot_compare.py name them: one algorithm may have several (bcf, bcf_bc0).
+        runs = [r for r in find_runs(args.runs) if r["label"] == algo]
         if not runs:
             fail(f"--algos: no finished run of {algo!r} under {str(args.runs / algo)!r}")
         run = shipped_run(runs)

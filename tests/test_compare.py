@@ -164,21 +164,24 @@ def test_a_reference_controller_gets_its_own_row_and_the_ratio_to_the_prior_is_t
 
 
 def test_ship_copies_the_ranked_seeds_deploy_file_and_says_why(tmp_path):
-    """recipes/ship.py on fake reacher runs: seed 1 reaches more often (0.9 against 0.5), so its file is shipped."""
+    """recipes/ship.py on fake reacher runs: seed 1 reaches more often (0.9 against 0.5), so its file is shipped.
+
+    A second folder of the same algorithm (``bcf_long``, a better run) is a candidate only under its own name."""
     import yaml
 
-    for seed, (success, manipulability) in enumerate([(0.5, 0.09), (0.9, 0.07)]):
-        folder = tmp_path / "bcf" / f"seed{seed}"
+    for label, seed, (success, manipulability) in [("bcf", 0, (0.5, 0.09)), ("bcf", 1, (0.9, 0.07)), ("bcf_long", 0, (1.0, 0.08))]:
+        folder = tmp_path / label / f"seed{seed}"
         folder.mkdir(parents=True)
         (folder / "config.yaml").write_text(yaml.safe_dump({"algo": {"name": "bcf"}, "prior": {"name": "rrmc"}, "seed": seed, "env": {"name": "panda"}}))
         (folder / "metrics.csv").write_text("frames,eval/bcf/success_rate\n1000,%s\n" % success)
         final = {"success_rate": success, "manipulability_mean": manipulability}
         (folder / "eval.json").write_text(json.dumps({"frames": 1000, "modes": {"bcf": final, "prior": final}}))
-        (folder / "policy.pt").write_bytes(f"weights of seed {seed}".encode())
-    proc = subprocess.run([sys.executable, str(REPO / "recipes" / "ship.py"), "--runs", str(tmp_path), "--algos", "bcf"],
+        (folder / "policy.pt").write_bytes(f"weights of {label} seed {seed}".encode())
+    proc = subprocess.run([sys.executable, str(REPO / "recipes" / "ship.py"), "--runs", str(tmp_path), "--algos", "bcf", "bcf_long"],
                           capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert (tmp_path / "bcf" / "policy.pt").read_bytes() == b"weights of seed 1"
+    assert (tmp_path / "bcf" / "policy.pt").read_bytes() == b"weights of bcf seed 1"
+    assert (tmp_path / "bcf_long" / "policy.pt").read_bytes() == b"weights of bcf_long seed 0"
     shipped = json.loads((tmp_path / "bcf" / "shipped.json").read_text())
     assert shipped["seed"] == 1 and shipped["criterion"].startswith("final training-time evaluation: success_rate, then manipulability_mean")
     assert shipped["candidates"] == {"0": {"success_rate": 0.5, "manipulability_mean": 0.09}, "1": {"success_rate": 0.9, "manipulability_mean": 0.07}}
