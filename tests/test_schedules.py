@@ -19,11 +19,11 @@ FAST = [*TINY, "collector.env_batch=10", "checkpoint_every=100", "plot=false", "
 
 
 def test_the_weight_steps_once_more_than_its_frames_are_collected() -> None:
-    schedule = StepSchedule.from_config(0.4, [[500, 0.1], [800, 0.0]], "optim.bc_schedule")
+    schedule = StepSchedule.from_config(0.4, [[500, 0.1], [800, 0.0]], "optim.bc_schedule", "optim.bc_weight")
     expected = {0: 0.4, 450: 0.4, 500: 0.4, 501: 0.1, 550: 0.1, 800: 0.1, 850: 0.0, 10**6: 0.0}
     assert {frames: schedule.value(frames) for frames in expected} == expected
-    assert StepSchedule.from_config(0.4, [], "optim.bc_schedule").value(10**6) == 0.4
-    assert StepSchedule.from_config(0.0, None, "optim.bc_schedule").any_nonzero() is False
+    assert StepSchedule.from_config(0.4, [], "optim.bc_schedule", "optim.bc_weight").value(10**6) == 0.4
+    assert StepSchedule.from_config(0.4, None, "optim.bc_schedule", "optim.bc_weight").steps == ()
 
 
 @pytest.mark.parametrize(
@@ -39,7 +39,7 @@ def test_the_weight_steps_once_more_than_its_frames_are_collected() -> None:
 )
 def test_a_bad_schedule_is_named(steps, words) -> None:
     with pytest.raises(ConfigError, match="^optim.bc_schedule") as err:
-        StepSchedule.from_config(0.4, steps, "optim.bc_schedule")
+        StepSchedule.from_config(0.4, steps, "optim.bc_schedule", "optim.bc_weight")
     assert words in str(err.value)
 
 

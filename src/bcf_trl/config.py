@@ -137,7 +137,7 @@ def validate_training(cfg: Mapping[str, Any]) -> None:
         _number(cfg, "optim.target_entropy", float("-inf"), low_open=True)
     _integer(cfg, "optim.n_steps", 1)
     _number(cfg, "optim.bc_weight", 0.0, low_open=False)
-    schedule = StepSchedule.from_config(_get(cfg, "optim.bc_weight"), cfg["optim"].get("bc_schedule"), "optim.bc_schedule")
+    schedule = StepSchedule.from_config(_get(cfg, "optim.bc_weight"), cfg["optim"].get("bc_schedule"), "optim.bc_schedule", "optim.bc_weight")
     _integer(cfg, "optim.warmup_frames", 0)
     _integer(cfg, "optim.random_frames", 0)
     _choice(cfg, "optim.loss_function", ("l2", "smooth_l1", "l1"))

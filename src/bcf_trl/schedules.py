@@ -43,13 +43,17 @@ class StepSchedule:
         return weight
 
     @classmethod
-    def from_config(cls, initial: Any, steps: Any, field: str) -> "StepSchedule":
-        """Checks a configured schedule: ``steps`` a list of ``[frames, weight]`` pairs.
+    def from_config(cls, initial: Any, steps: Any, field: str, initial_field: str) -> "StepSchedule":
+        """Checks a configured schedule.
+
+        Args:
+            initial: the configured weight before the first step (at ``initial_field``).
+            steps: a list of ``[frames, weight]`` pairs (at ``field``); None or [] for none.
 
         Raises:
-            ConfigError: naming ``field`` and the pair that is wrong.
+            ConfigError: naming the field and the pair that is wrong.
         """
-        start = checked_number(initial, field.rsplit(".", 1)[0] + ".bc_weight", 0.0, low_open=False)
+        start = checked_number(initial, initial_field, 0.0, low_open=False)
         if steps is None:
             steps = []
         if isinstance(steps, (str, bytes)) or not isinstance(steps, Sequence):
@@ -65,10 +69,6 @@ class StepSchedule:
                 raise ConfigError(f"{field}: frames must increase from pair to pair, got {frames} after {pairs[-1][0]}")
             pairs.append((int(frames), checked_number(weight, f"{field} weight at {frames} frames", 0.0, low_open=False)))
         return cls(start, tuple(pairs))
-
-    def any_nonzero(self) -> bool:
-        """Whether the weight is ever above 0."""
-        return self.initial > 0 or any(weight > 0 for _, weight in self.steps)
 
 
 __all__ = ["StepSchedule"]

@@ -150,7 +150,7 @@ class Trainer:
         if agent.env_transform is not None:
             self.train_env = TransformedEnv(self.train_env, agent.env_transform())
         self.update_step = UpdateStep.from_config(cfg["optim"], agent.loss, agent.optimiser, agent.target_updater)
-        self.bc_schedule = StepSchedule.from_config(cfg["optim"]["bc_weight"], cfg["optim"].get("bc_schedule"), "optim.bc_schedule")
+        self.bc_schedule = StepSchedule.from_config(cfg["optim"]["bc_weight"], cfg["optim"].get("bc_schedule"), "optim.bc_schedule", "optim.bc_weight")
         if self.bc_schedule.steps and not isinstance(agent.loss, EnsembleSACLoss):
             raise ConfigError(f"optim.bc_schedule: algo={cfg['algo']['name']}'s loss has no behaviour term to schedule")
         self.buffer = make_replay_buffer(cfg, self.run_dir)
