@@ -1,0 +1,217 @@
+"""The deployment tables of docs/RESULTS.md and the README against the committed cells they summarise.
+
+Every number of these rows is recomputed here from the cells' ``eval.json`` files (one per deploy file, set and seed,
+written by ``recipes/evaluate.py`` through ``recipes/deploy_table.py``): the mean and the population std over the
+seeds, with numpy, not through ``bcf_trl.reports.deployment_table``. A printed value must equal the recomputed one at
+the digits printed. A row edited by hand, or a cell replaced without its table, fails here.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = (REPO / "docs" / "RESULTS.md").read_text()
+README = (REPO / "README.md").read_text()
+SEEDS = (0, 1, 2)
+NUMBER = re.compile(r"-?\d+\.\d+|-?\d+")
+
+
+def table_after(text: str, marker: str) -> list[list[str]]:
+    """The body rows (cells stripped of bold) of the first markdown table after ``marker``."""
+    start = text.index(marker)
+    rows, seen_table = [], False
+    for line in text[start:].splitlines()[1:]:
+        if line.startswith("|"):
+            seen_table = True
+            cells = [c.strip().replace("**", "") for c in line.strip().strip("|").split("|")]
+            if not set("".join(cells)) <= set("-: "):  # not the |---| rule
+                rows.append(cells)
+        elif seen_table:
+            break
+    return rows[1:]  # without the header
+
+
+def cell_values(root: Path, algo: str, mode: str, region: str) -> list[dict]:
+    """The ``mode`` metrics of each seed's cell (the prior's cells are evaluated once, without a seed)."""
+    if algo.startswith("prior"):
+        paths = [root / algo / region / "eval.json"]
+    else:
+        paths = [root / algo / f"seed{k}" / region / "eval.json" for k in SEEDS]
+    return [json.loads(p.read_text())["modes"][mode] for p in paths]
+
+
+def stats(values: list[dict], key: str) -> tuple[float, float] | None:
+    """Mean and population std over the cells that have ``key`` finite (no successful episode: no step count)."""
+    data = np.array([v[key] for v in values if v.get(key) is not None], dtype=np.float64)
+    data = data[np.isfinite(data)]
+    return (float(data.mean()), float(data.std())) if data.size else None
+
+
+def assert_printed(printed: str, value: float, what: str) -> None:
+    decimals = len(printed.split(".")[1]) if "." in printed else 0
+    assert abs(float(printed) - value) <= 0.5 * 10.0**-decimals + 1e-9, f"{what}: printed {printed}, cells give {value:.6f}"
+
+
+def check_mean_std(text: str, values: list[dict], key: str, what: str) -> None:
+    """``text`` is ``mean ± std`` (several seeds) or ``mean`` (one cell) or ``–`` (no value)."""
+    found = stats(values, key)
+    if text in ("–", "-"):
+        assert found is None, f"{what}: printed –, cells give {found}"
+        return
+    numbers = NUMBER.findall(text)
+    assert found is not None, f"{what}: printed {text}, the cells have no {key}"
+    assert_printed(numbers[0], found[0], f"{what} mean")
+    if "±" in text:
+        assert_printed(numbers[1], found[1], f"{what} std")
+
+
+# ---------------------------------------------------------------- navigation
+
+NAV = REPO / "results" / "nav" / "deployment"
+NAV_NAMES = {"prior (apf)": ("prior", "prior"), "prior (potential field)": ("prior", "prior"),
+             "policy alone": ("bcf", "policy"), "BCF's policy alone": ("bcf", "policy"), "BCF": ("bcf", "bcf"),
+             "best baseline (CORE-RL)": ("corerl", "policy")}
+
+
+def nav_rows(marker: str, text: str = RESULTS) -> list[list[str]]:
+    return table_after(text, marker)
+
+
+def check_nav_row(row: list[str], with_steps: bool) -> None:
+    region, controller = row[0], row[1]
+    algo, mode = NAV_NAMES.get(controller, (controller, "policy"))
+    values = cell_values(NAV, algo, mode, region)
+    what = f"nav {region} {controller}"
+    check_mean_std(row[2], values, "spl", f"{what} SPL")
+    check_mean_std(row[3], values, "success_rate", f"{what} success")
+    check_mean_std(row[4], values, "collision_rate", f"{what} collisions")
+    if with_steps:
+        if row[5] == "–":
+            assert stats(values, "steps_mean") is None, f"{what}: printed no steps"
+        else:
+            mean, std = (float(x) for x in row[5].split("/"))
+            assert round(stats(values, "steps_mean")[0]) == mean, f"{what} steps mean"
+            assert round(stats(values, "steps_std")[0]) == std, f"{what} steps std"
+
+
+@pytest.mark.parametrize("marker", ["Table 1, the paper's simulation table on our arenas:",
+                                    "Table 2, every baseline's deployed controller on the same episodes:"])
+def test_results_navigation_deployment_tables_are_the_committed_cells(marker):
+    rows = nav_rows(marker)
+    assert len(rows) >= 6
+    for row in rows:
+        check_nav_row(row, with_steps=True)
+
+
+def test_readme_navigation_table_is_the_committed_cells():
+    rows = nav_rows("**Navigation**: 20 000 training frames per run", README)
+    assert len(rows) == 8
+    for row in rows:
+        check_nav_row(row, with_steps=False)
+
+
+# ---------------------------------------------------------------- the reacher
+
+PANDA = REPO / "results" / "panda" / "deployment"
+PANDA_NAMES = {"RRMC (prior)": ("prior", "prior"), "MMC (reference)": ("prior_mmc", "prior"),
+               "policy alone": ("bcf", "policy"), "BCF": ("bcf", "bcf")}
+
+
+@pytest.mark.parametrize("marker", ["Table 1, the paper's reacher table on our regions:",
+                                    "Table 2, every baseline's deployed controller on the same goals:"])
+def test_results_reacher_deployment_tables_are_the_committed_cells(marker):
+    rows = table_after(RESULTS[RESULTS.index("### 2.2"):], marker)
+    assert len(rows) >= 12
+    for row in rows:
+        region, controller = row[0].split()[0], row[1]
+        algo, mode = PANDA_NAMES.get(controller, (controller, "policy"))
+        values = cell_values(PANDA, algo, mode, region)
+        what = f"panda {region} {controller}"
+        for text, key in zip(row[2:7], ("manipulability_mean", "final_manipulability_mean", "success_rate",
+                                        "collision_rate", "joint_limit_rate")):
+            check_mean_std(text, values, key, f"{what} {key}")
+
+
+def test_a_changed_cell_is_caught():
+    """The check itself: a printed value one unit off in its last digit fails."""
+    values = [{"spl": 0.8027}, {"spl": 0.8050}, {"spl": 0.8012}]
+    check_mean_std("0.803 ± 0.002", values, "spl", "spl")
+    with pytest.raises(AssertionError, match="spl mean"):
+        check_mean_std("0.804 ± 0.002", values, "spl", "spl")
+    with pytest.raises(AssertionError, match="spl std"):
+        check_mean_std("0.803 ± 0.001", values, "spl", "spl")
+
+
+# ---------------------------------------------------------------- the reacher to 110k frames
+
+LONG = REPO / "results" / "panda" / "budget_110k"
+LONG_NAMES = {"BCF": ("deployment_baselines", "bcf_bc0", "bcf"),
+              "BCF's policy alone": ("deployment_baselines", "bcf_bc0", "policy"),
+              "BCF at `deploy_sigma_d=0.2`": ("deployment_sigma_d_0.2_3seeds", "bcf_bc0", "bcf"),
+              "residual RL": ("deployment_baselines", "residual", "policy"),
+              "SAC": ("deployment_baselines", "sac", "policy")}
+
+
+@pytest.mark.parametrize("text, marker", [(RESULTS, "BCF's rows are those of `deployment_3seeds`"),
+                                          (README, "**Panda reacher**: RRMC as the prior")])
+def test_reacher_110k_deployment_tables_are_the_committed_cells(text, marker):
+    rows = table_after(text, marker)
+    assert len(rows) >= 10
+    for row in rows:
+        region, controller = row[0], row[1]
+        folder, algo, mode = LONG_NAMES[controller]
+        values = cell_values(LONG / folder, algo, mode, region)
+        rrmc = cell_values(PANDA, "prior", "prior", region)[0]["manipulability_mean"]
+        what = f"panda 110k {region} {controller}"
+        check_mean_std(row[2], values, "success_rate", f"{what} success")
+        manipulability, ratio = re.match(r"(.*) \((.*)\)", row[3]).groups()
+        check_mean_std(manipulability, values, "manipulability_mean", f"{what} manipulability")
+        assert_printed(ratio, stats(values, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+        collisions, joint_limits = (x.strip() for x in row[4].split("/"))
+        check_mean_std(collisions, values, "collision_rate", f"{what} collisions")
+        check_mean_std(joint_limits, values, "joint_limit_rate", f"{what} joint limits")
+
+
+# ---------------------------------------------------------------- the training summaries
+
+def final_evaluations(root: Path, algo: str, mode: str) -> list[dict]:
+    return [json.loads((root / algo / f"seed{k}" / "eval.json").read_text())["modes"][mode] for k in SEEDS]
+
+
+def training_failures(root: Path, algo: str, columns: tuple[str, ...]) -> list[dict]:
+    """Per seed, the episodes that ended in a failure while the run collected its frames (its metrics.csv)."""
+    counts = []
+    for k in SEEDS:
+        lines = (root / algo / f"seed{k}" / "metrics.csv").read_text().splitlines()
+        header = lines[0].split(",")
+        index = [header.index(c) for c in columns]
+        total = sum(float(cells[i]) for cells in (line.split(",") for line in lines[1:]) for i in index if cells[i])
+        counts.append({"failures": total})
+    return counts
+
+
+@pytest.mark.parametrize("env, marker, quality, failures", [
+    ("nav", "| algorithm (deployed mode) | success | SPL | SPL − prior", "spl", ("train/collisions",)),
+    ("panda", "| algorithm (deployed mode) | success | manipulability | × RRMC",
+     "manipulability_mean", ("train/collisions", "train/joint_limits")),
+])
+def test_results_campaign_summaries_are_the_committed_runs(env, marker, quality, failures):
+    root = REPO / "results" / env
+    rows = [row for row in table_after(RESULTS, marker) if not row[0].startswith(("prior", "mmc"))]
+    assert len(rows) >= 8
+    for row in rows:
+        algo, mode = re.match(r"(\w+) \((.*)\)", row[0]).groups()
+        mode = "policy" if mode == "policy alone" else mode
+        values = final_evaluations(root, algo, mode)
+        what = f"{env} summary {row[0]}"
+        check_mean_std(row[1], values, "success_rate", f"{what} success")
+        check_mean_std(row[2], values, quality, f"{what} {quality}")
+        if row[5] != "(same runs)":  # the failures column: "mean ± std (per 10k frames)"
+            check_mean_std(row[5].split("(")[0].strip(), training_failures(root, algo, failures), "failures",
+                           f"{what} failures in training")
