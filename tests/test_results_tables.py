@@ -23,10 +23,10 @@ NUMBER = re.compile(r"-?\d+\.\d+|-?\d+")
 
 
 def table_after(text: str, marker: str) -> list[list[str]]:
-    """The body rows (cells stripped of bold) of the first markdown table after ``marker``."""
-    start = text.index(marker)
+    """The body rows (cells stripped of bold) of the first markdown table after ``marker`` (or headed by it)."""
+    start = text.rindex("\n", 0, text.index(marker)) + 1  # the marker's line: a table's header, or text before one
     rows, seen_table = [], False
-    for line in text[start:].splitlines()[1:]:
+    for line in text[start:].splitlines():
         if line.startswith("|"):
             seen_table = True
             cells = [c.strip().replace("**", "") for c in line.strip().strip("|").split("|")]
@@ -215,3 +215,48 @@ def test_results_campaign_summaries_are_the_committed_runs(env, marker, quality,
         if row[5] != "(same runs)":  # the failures column: "mean ± std (per 10k frames)"
             check_mean_std(row[5].split("(")[0].strip(), training_failures(root, algo, failures), "failures",
                            f"{what} failures in training")
+
+
+# ---------------------------------------------------------------- the fusion step at deployment (§5.2)
+
+SCREENS = REPO / "results" / "nav" / "confidence" / "deploy_screen"
+NAV_SCREENS = {"product (today)": "product_mixture_none", "blend, one share (max)": "blend_mixture_max",
+               "blend, action disagreement, per dimension": "blend_action_disagreement_none",
+               "blend, action disagreement, max": "blend_action_disagreement_max",
+               "blend, action disagreement, max, σ_d 0.1": "blend_action_disagreement_max_sigma_d_0.1",
+               "blend, action-space mixture, max": "blend_action_mixture_max"}
+BUDGET_50K = REPO / "results" / "panda" / "budget_50k"
+REACHER_SCREENS = {"product (today, trained floor 0.5)": "deployment",
+                   "blend, one share (max), trained floor 0.5": "deployment_blend_max",
+                   "blend, action disagreement, max, `--deploy-sigma-d 0.1`": "deployment_blend_actdis_max_sigma_d_0.1",
+                   "blend, action-space mixture (`action_mixture`), max, 30 goals": "deployment_blend_action_mixture_max"}
+
+
+def test_results_navigation_fusion_screens_are_the_committed_cells():
+    rows = table_after(RESULTS, "| BCF step | train: SPL / collisions | unseen: SPL / success / collisions |")
+    assert len(rows) == len(NAV_SCREENS)
+    for row in rows:
+        folder = SCREENS / NAV_SCREENS[row[0]]
+        for region, text, keys in (("train", row[1], ("spl", "collision_rate")),
+                                   ("unseen", row[2], ("spl", "success_rate", "collision_rate"))):
+            values = cell_values(folder, "bcf", "bcf", region)
+            for printed, key in zip(text.split("/"), keys):
+                check_mean_std(printed.strip(), values, key, f"nav screen {row[0]} {region} {key}")
+
+
+def test_results_reacher_fusion_screens_are_the_committed_cells():
+    rows = table_after(RESULTS, "| BCF step | train: success, manipulability | behind: success, joint limits |")
+    assert len(rows) == len(REACHER_SCREENS)
+    for row in rows:
+        folder = BUDGET_50K / REACHER_SCREENS[row[0]]
+        what = f"reacher screen {row[0]}"
+        train = cell_values(folder, "bcf", "bcf", "train")
+        success, ratio = (x.strip() for x in row[1].split(","))
+        check_mean_std(success, train, "success_rate", f"{what} train success")
+        rrmc = cell_values(PANDA, "prior", "prior", "train")[0]["manipulability_mean"]
+        assert_printed(ratio.rstrip("x"), stats(train, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+        behind = cell_values(folder, "bcf", "bcf", "behind")
+        success, joint_limits = (x.strip() for x in row[2].split(","))
+        check_mean_std(success, behind, "success_rate", f"{what} behind success")
+        check_mean_std(joint_limits, behind, "joint_limit_rate", f"{what} behind joint limits")
+        check_mean_std(row[3], cell_values(folder, "bcf", "bcf", "high"), "success_rate", f"{what} high success")
