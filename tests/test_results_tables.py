@@ -37,12 +37,12 @@ def table_after(text: str, marker: str) -> list[list[str]]:
     return rows[1:]  # without the header
 
 
-def cell_values(root: Path, algo: str, mode: str, region: str) -> list[dict]:
+def cell_values(root: Path, algo: str, mode: str, region: str, seeds: tuple[int, ...] = SEEDS) -> list[dict]:
     """The ``mode`` metrics of each seed's cell (the prior's cells are evaluated once, without a seed)."""
     if algo.startswith("prior"):
         paths = [root / algo / region / "eval.json"]
     else:
-        paths = [root / algo / f"seed{k}" / region / "eval.json" for k in SEEDS]
+        paths = [root / algo / f"seed{k}" / region / "eval.json" for k in seeds]
     return [json.loads(p.read_text())["modes"][mode] for p in paths]
 
 
@@ -260,3 +260,39 @@ def test_results_reacher_fusion_screens_are_the_committed_cells():
         check_mean_std(success, behind, "success_rate", f"{what} behind success")
         check_mean_std(joint_limits, behind, "joint_limit_rate", f"{what} behind joint limits")
         check_mean_std(row[3], cell_values(folder, "bcf", "bcf", "high"), "success_rate", f"{what} high success")
+
+
+# ---------------------------------------------------------------- the navigation ablations (§3)
+
+def check_slashed(text: str, values: list[dict], keys: tuple[str, ...], what: str) -> None:
+    """``a / b / c``: one printed value (or ``mean ± std``) per key."""
+    parts = [part.strip() for part in text.split("/")]
+    assert len(parts) == len(keys), f"{what}: {text!r} has {len(parts)} values, expected {keys}"
+    for printed, key in zip(parts, keys):
+        check_mean_std(printed, values, key, f"{what} {key}")
+
+
+NAV_OUTCOME = ("spl", "success_rate", "collision_rate")
+
+
+def test_results_sigma_d_deployment_table_is_the_committed_cells():
+    root = REPO / "results" / "nav" / "ablations" / "sigma_d" / "deployment"
+    rows = table_after(RESULTS, "| σ_d | training arenas: BCF SPL / success / collisions |")
+    assert [row[0] for row in rows] == ["0.1", "0.25", "0.5", "1.0", "2.0"]
+    for row in rows:
+        algo = f"bcf_sd{row[0]}"
+        for text, mode, region in zip(row[1:], ("bcf", "policy", "bcf", "policy"), ("train", "train", "unseen", "unseen")):
+            check_slashed(text, cell_values(root, algo, mode, region, seeds=(0, 1)), NAV_OUTCOME, f"σ_d {row[0]} {region} {mode}")
+
+
+def test_results_ensemble_size_deployment_columns_are_the_committed_cells():
+    rows = table_after(RESULTS, "| M | final training-time SPL (BCF / policy) |")
+    assert [row[0] for row in rows] == ["1", "3", "5", "10"]
+    for row in rows:
+        # M = 10 is the campaign's seed-0 run and its cells.
+        root, algo = ((NAV, "bcf") if row[0] == "10" else
+                      (REPO / "results" / "nav" / "ablations" / "ensemble_size" / "deployment", f"bcf_m{row[0]}"))
+        check_slashed(row[3], cell_values(root, algo, "bcf", "train", seeds=(0,)), NAV_OUTCOME, f"M {row[0]} train")
+        check_slashed(row[4], cell_values(root, algo, "bcf", "unseen", seeds=(0,)), NAV_OUTCOME, f"M {row[0]} unseen")
+        check_slashed(row[5], cell_values(root, algo, "policy", "unseen", seeds=(0,)), ("success_rate", "collision_rate"),
+                      f"M {row[0]} unseen policy alone")
