@@ -296,3 +296,32 @@ def test_results_ensemble_size_deployment_columns_are_the_committed_cells():
         check_slashed(row[4], cell_values(root, algo, "bcf", "unseen", seeds=(0,)), NAV_OUTCOME, f"M {row[0]} unseen")
         check_slashed(row[5], cell_values(root, algo, "policy", "unseen", seeds=(0,)), ("success_rate", "collision_rate"),
                       f"M {row[0]} unseen policy alone")
+
+
+# ---------------------------------------------------------------- which signal tells (§5.1)
+
+CONFIDENCE = {"nav": "results/nav/confidence/bcf_20k.json", "reacher 50k": "results/panda/confidence/budget_50k.json",
+              "reacher 110k": "results/panda/confidence/budget_110k.json"}
+SIGNALS = {"pre-squash mixture std (the paper's)": "presquash_mixture_std",
+           "pre-squash disagreement": "presquash_disagreement", "pre-squash own std": "presquash_own_std",
+           "action-space mixture std": "action_mixture_std", "action-space disagreement": "action_disagreement",
+           "prior's share of the product": "prior_share", "gap between policy and prior actions": "policy_prior_gap"}
+
+
+def test_results_auroc_table_is_the_committed_measurements():
+    rows = table_after(RESULTS, "| signal | nav: ood | nav: fails |")
+    assert [row[0] for row in rows] == list(SIGNALS)
+    measured = {task: json.loads((REPO / path).read_text()) for task, path in CONFIDENCE.items()}
+    for row in rows:
+        key = SIGNALS[row[0]]
+        for (task, result), ood, fails in zip(measured.items(), row[1::2], row[2::2]):
+            # ood: BCF's own trajectories; nav's one unseen set, the reacher's regions together (behind alone).
+            if task == "nav":
+                assert_printed(ood, result["ood"]["bcf"]["unseen"][key]["auroc"], f"{task} {key} ood")
+            else:
+                together, behind = NUMBER.findall(ood)
+                assert_printed(together, result["ood"]["bcf"]["all"][key]["auroc"], f"{task} {key} ood")
+                assert_printed(behind, result["ood"]["bcf"]["behind"][key]["auroc"], f"{task} {key} ood behind")
+            per_state, per_episode = NUMBER.findall(fails)
+            assert_printed(per_state, result["policy_fails"]["states"]["signals"][key]["auroc"], f"{task} {key} fails")
+            assert_printed(per_episode, result["policy_fails"]["episodes"]["signals"][key]["auroc"], f"{task} {key} episodes")
