@@ -325,3 +325,41 @@ def test_results_auroc_table_is_the_committed_measurements():
             per_state, per_episode = NUMBER.findall(fails)
             assert_printed(per_state, result["policy_fails"]["states"]["signals"][key]["auroc"], f"{task} {key} fails")
             assert_printed(per_episode, result["policy_fails"]["episodes"]["signals"][key]["auroc"], f"{task} {key} episodes")
+
+
+GATES = {"nav 20k, q50/q95": SCREENS / "gate_q50_q95", "nav 20k, q90/q99": SCREENS / "gate_q90_q99",
+         "nav 20k, q50/q95, a share per dimension": SCREENS / "gate_q50_q95_none",
+         "reacher 50k, q50/q95": BUDGET_50K / "deployment_gate_q50_q95",
+         "reacher 50k, q90/q99": BUDGET_50K / "deployment_gate_q90_q99",
+         "reacher 50k, q50/q95, a share per joint": BUDGET_50K / "deployment_gate_q50_q95_none",
+         "reacher 110k, q50/q95": LONG / "deployment_gate_q50_q95"}
+
+
+def test_results_share_gate_table_is_the_committed_cells():
+    rows = table_after(RESULTS, "| file, gate | train | unseen (nav) / behind (reacher) | high (reacher) |")
+    assert sorted(row[0] for row in rows) == sorted(GATES)
+    for row in rows:
+        folder, what = GATES[row[0]], f"gate {row[0]}"
+        algo = "bcf_bc0" if "110k" in row[0] else "bcf"
+        if row[0].startswith("nav"):
+            train, unseen = cell_values(folder, algo, "bcf", "train"), cell_values(folder, algo, "bcf", "unseen")
+            spl, collisions = NUMBER.findall(row[1])
+            check_mean_std(spl, train, "spl", f"{what} train SPL")
+            check_mean_std(collisions, train, "collision_rate", f"{what} train collisions")
+            spl, success, collisions = NUMBER.findall(row[2])
+            for printed, key in ((spl, "spl"), (success, "success_rate"), (collisions, "collision_rate")):
+                check_mean_std(printed, unseen, key, f"{what} unseen {key}")
+            continue
+        train = cell_values(folder, algo, "bcf", "train")
+        success, ratio = re.match(r"(.*) at (.*)x", row[1]).groups()
+        check_mean_std(success, train, "success_rate", f"{what} train success")
+        rrmc = cell_values(PANDA, "prior", "prior", "train")[0]["manipulability_mean"]
+        assert_printed(ratio, stats(train, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+        behind = cell_values(folder, algo, "bcf", "behind")
+        check_mean_std(row[2].split(",")[0].split(" (")[0].strip(), behind, "success_rate", f"{what} behind success")
+        limits = re.search(r"joint limits (\d\.\d+)", row[2])
+        if limits:
+            check_mean_std(limits.group(1), behind, "joint_limit_rate", f"{what} behind joint limits")
+        else:
+            assert "no joint-limit end" in row[2] and stats(behind, "joint_limit_rate")[0] == 0, f"{what} joint limits"
+        check_mean_std(row[3], cell_values(folder, algo, "bcf", "high"), "success_rate", f"{what} high success")
