@@ -185,10 +185,14 @@ def final_evaluations(root: Path, algo: str, mode: str) -> list[dict]:
 
 
 def training_failures(root: Path, algo: str, columns: tuple[str, ...]) -> list[dict]:
+    return training_failures_of(root / algo, SEEDS, columns)
+
+
+def training_failures_of(runs: Path, seeds: tuple[int, ...], columns: tuple[str, ...]) -> list[dict]:
     """Per seed, the episodes that ended in a failure while the run collected its frames (its metrics.csv)."""
     counts = []
-    for k in SEEDS:
-        lines = (root / algo / f"seed{k}" / "metrics.csv").read_text().splitlines()
+    for k in seeds:
+        lines = (runs / f"seed{k}" / "metrics.csv").read_text().splitlines()
         header = lines[0].split(",")
         index = [header.index(c) for c in columns]
         total = sum(float(cells[i]) for cells in (line.split(",") for line in lines[1:]) for i in index if cells[i])
@@ -363,3 +367,37 @@ def test_results_share_gate_table_is_the_committed_cells():
         else:
             assert "no joint-limit end" in row[2] and stats(behind, "joint_limit_rate")[0] == 0, f"{what} joint limits"
         check_mean_std(row[3], cell_values(folder, algo, "bcf", "high"), "success_rate", f"{what} high success")
+
+
+def test_results_reacher_110k_training_summary_is_the_committed_runs():
+    rows = table_after(RESULTS, "| algorithm (deployed mode) | success at 110k | manipulability (× RRMC) |")
+    names = {"BCF, the schedule (bcf)": ("bcf_bc0", "bcf"), "residual RL (policy)": ("residual", "policy"),
+             "SAC (policy)": ("sac", "policy")}
+    assert [row[0] for row in rows] == list(names)
+    for row in rows:
+        algo, mode = names[row[0]]
+        values = final_evaluations(LONG, algo, mode)
+        rrmc = np.mean([v["prior"]["manipulability_mean"] for v in
+                        (json.loads((LONG / algo / f"seed{k}" / "eval.json").read_text())["modes"] for k in SEEDS)])
+        check_mean_std(row[1], values, "success_rate", f"110k {row[0]} success")
+        manipulability, ratio = re.match(r"(.*) \((.*)\)", row[2]).groups()
+        check_mean_std(manipulability, values, "manipulability_mean", f"110k {row[0]} manipulability")
+        assert_printed(ratio, stats(values, "manipulability_mean")[0] / rrmc, f"110k {row[0]} × RRMC")
+        failures = training_failures(LONG, algo, ("train/collisions", "train/joint_limits"))
+        check_mean_std(row[4], failures, "failures", f"110k {row[0]} failures in training")
+
+
+def test_results_sigma_d_training_table_is_the_committed_runs():
+    root = REPO / "results" / "nav" / "ablations" / "sigma_d"
+    rows = table_after(RESULTS, "| σ_d | BCF SPL | BCF success | policy alone SPL / success |")
+    assert [row[0].split()[0] for row in rows] == ["0.1", "0.25", "0.5", "1.0", "2.0"]
+    for row in rows:
+        algo, what = f"bcf_sd{row[0].split()[0]}", f"σ_d {row[0]} training"
+        runs = [json.loads((root / algo / f"seed{k}" / "eval.json").read_text())["modes"] for k in (0, 1)]
+        bcf, policy = [r["bcf"] for r in runs], [r["policy"] for r in runs]
+        check_mean_std(row[1], bcf, "spl", f"{what} BCF SPL")
+        check_mean_std(row[2], bcf, "success_rate", f"{what} BCF success")
+        check_slashed(row[3], policy, ("spl", "success_rate"), f"{what} policy alone")
+        check_mean_std(row[5], bcf, "prior_share_mean", f"{what} prior share")
+        collisions = training_failures_of(root / algo, (0, 1), ("train/collisions",))
+        check_mean_std(row[6], collisions, "failures", f"{what} collisions in training")
