@@ -401,3 +401,47 @@ def test_results_sigma_d_training_table_is_the_committed_runs():
         check_mean_std(row[5], bcf, "prior_share_mean", f"{what} prior share")
         collisions = training_failures_of(root / algo, (0, 1), ("train/collisions",))
         check_mean_std(row[6], collisions, "failures", f"{what} collisions in training")
+
+
+def test_results_prior_competence_table_is_the_committed_runs():
+    root = REPO / "results" / "nav" / "ablations" / "prior_competence"
+    rows = table_after(RESULTS, "| prior | prior alone SPL / success | BCF SPL / success |")
+    folders = {"random": "bcf_random", "P-controller": "bcf_p", "apf_classic": "bcf_apf_classic", "APF": "bcf_apf"}
+    assert [row[0] for row in rows] == [*folders, "none (SAC)"]
+    for row in rows[:-1]:
+        algo, what = folders[row[0]], f"prior {row[0]}"
+        runs = [json.loads((root / algo / f"seed{k}" / "eval.json").read_text())["modes"] for k in (0, 1)]
+        check_slashed(row[1], [r["prior"] for r in runs], ("spl", "success_rate"), f"{what} prior alone")
+        check_slashed(row[2], [r["bcf"] for r in runs], ("spl", "success_rate"), f"{what} BCF")
+        check_slashed(row[3], [r["policy"] for r in runs], ("spl", "success_rate"), f"{what} policy alone")
+        check_mean_std(row[4], [r["bcf"] for r in runs], "prior_share_mean", f"{what} prior share")
+        check_mean_std(row[5], training_failures_of(root / algo, (0, 1), ("train/collisions",)), "failures",
+                       f"{what} collisions in training")
+        check_mean_std(row[6], [r["bcf"] for r in runs], "collision_rate", f"{what} final BCF collisions")
+    sac = [json.loads((root / "sac" / f"seed{k}" / "eval.json").read_text())["modes"] for k in (0, 1)]
+    check_slashed(rows[-1][3], [r["policy"] for r in sac], ("spl", "success_rate"), "SAC policy")
+    check_mean_std(rows[-1][5], training_failures_of(root / "sac", (0, 1), ("train/collisions",)), "failures",
+                   "SAC collisions in training")
+
+
+def test_results_arena_switch_table_is_the_committed_runs():
+    """Success at the last evaluation before the switch (9k), the first after it (10k) and 10k frames on (20k)."""
+    rows = table_after(RESULTS, "| switch at 10k frames | success before / at / 10k frames after the switch: BCF |")
+    assert len(rows) == 6
+    for row in rows:
+        arena, algo, seed = re.match(r"cluttered → (\w+), (\w+), seed (\d)", row[0]).groups()
+        algo = algo.lower()
+        run = REPO / "results" / "nav" / "ablations" / f"arena_switch_{arena}" / algo / f"seed{seed}"
+        lines = (run / "metrics.csv").read_text().splitlines()
+        table = [dict(zip(lines[0].split(","), line.split(","))) for line in lines[1:]]
+        evals = {int(r["frames"]): r for r in table if r.get("eval/policy/success_rate")}
+        modes = ("bcf", "policy", "prior") if algo == "bcf" else ("policy",)
+        for text, mode in zip(row[1:], modes):
+            printed = NUMBER.findall(text)
+            for value, frames in zip(printed, (9000, 10000, 20000)):
+                assert_printed(value, float(evals[frames][f"eval/{mode}/success_rate"]), f"{row[0]} {mode} at {frames}")
+        collisions = [float(r["train/collisions"]) for r in table if r.get("train/collisions")]
+        frames = [int(r["frames"]) for r in table if r.get("train/collisions")]
+        before = sum(c for c, f in zip(collisions, frames) if f <= 10000)
+        after = sum(c for c, f in zip(collisions, frames) if f > 10000)
+        assert row[-1] == f"{before:.0f} / {after:.0f}", f"{row[0]} training collisions: printed {row[-1]}, run {before:.0f} / {after:.0f}"
