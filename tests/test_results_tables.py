@@ -445,3 +445,45 @@ def test_results_arena_switch_table_is_the_committed_runs():
         before = sum(c for c, f in zip(collisions, frames) if f <= 10000)
         after = sum(c for c, f in zip(collisions, frames) if f > 10000)
         assert row[-1] == f"{before:.0f} / {after:.0f}", f"{row[0]} training collisions: printed {row[-1]}, run {before:.0f} / {after:.0f}"
+
+
+def test_results_navigation_ceiling_is_the_committed_oracle():
+    section = RESULTS[RESULTS.index("### 5.3 The navigation ceiling"):RESULTS.index("## 6.")]
+    spl_train, spl_unseen = re.search(r"SPL \*\*(\d\.\d+)\*\* on the training arenas and \*\*(\d\.\d+)\*\* unseen", section).groups()
+    for printed, region in ((spl_train, "train"), (spl_unseen, "unseen")):
+        oracle = json.loads((REPO / "results" / "nav" / "oracle" / region / "eval.json").read_text())["modes"]["oracle"]
+        assert_printed(printed, oracle["spl"], f"oracle {region} SPL")
+        assert oracle["success_rate"] == 1.0 and oracle["collision_rate"] == 0.0  # "every episode reached, no collision"
+    apf = re.search(r"APF: (\d\.\d+) and (\d\.\d+)", section).groups()
+    for printed, region in zip(apf, ("train", "unseen")):
+        assert_printed(printed, cell_values(NAV, "prior", "prior", region)[0]["spl"], f"APF {region} SPL")
+
+
+def test_results_reacher_budget_table_is_the_committed_cells():
+    """Each budget's deployment (trained floor) and the same files at a tighter floor: success and × RRMC."""
+    panda = REPO / "results" / "panda"
+    sources = {  # budget -> (its cells, the algo folder, the tighter floor's cells)
+        "10k frames": (panda / "deployment", "bcf", panda / "deployment_sigma_d" / "0.3"),
+        "50k frames": (panda / "budget_50k" / "deployment", "bcf", panda / "budget_50k" / "deployment_sigma_d_0.1"),
+        "80k, term 0.1 from 50k": (panda / "budget_80k" / "deployment_3seeds", "bcf_bc0.1",
+                                   panda / "budget_80k" / "deployment_sigma_d_0.1_3seeds"),
+        "110k, term 0 from 80k": (LONG / "deployment_3seeds", "bcf_bc0", LONG / "deployment_sigma_d_0.2_3seeds"),
+    }
+    rows = table_after(RESULTS, "| budget | train: BCF success, × RRMC | behind: BCF success, × RRMC |")
+    assert [row[0] for row in rows] == list(sources)
+    for row in rows:
+        trained, algo, tighter = sources[row[0]]
+
+        def check(text: str, folder: Path, region: str, what: str) -> None:
+            values = cell_values(folder, algo, "bcf", region)
+            success, ratio = (x.strip() for x in text.split(","))
+            rrmc = cell_values(PANDA, "prior", "prior", region)[0]["manipulability_mean"]
+            check_mean_std(success, values, "success_rate", f"{what} success")
+            assert_printed(ratio, stats(values, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+
+        check(row[1], trained, "train", f"{row[0]} train")
+        check(row[2], trained, "behind", f"{row[0]} behind")
+        floor = re.match(r"σ_d [\d.]+: (.*?)(?: \(train (.*)\))?$", row[3])
+        check(floor.group(1), tighter, "behind", f"{row[0]} behind, tighter floor")
+        if floor.group(2):
+            check(floor.group(2), tighter, "train", f"{row[0]} train, tighter floor")
