@@ -1,9 +1,12 @@
-"""The deployment tables of docs/RESULTS.md and the README against the committed cells they summarise.
+"""The tables of docs/RESULTS.md and the README against the committed files they summarise.
 
-Every number of these rows is recomputed here from the cells' ``eval.json`` files (one per deploy file, set and seed,
-written by ``recipes/evaluate.py`` through ``recipes/deploy_table.py``): the mean and the population std over the
-seeds, with numpy, not through ``bcf_trl.reports.deployment_table``. A printed value must equal the recomputed one at
-the digits printed. A row edited by hand, or a cell replaced without its table, fails here.
+Every checked number is recomputed here from the files the table's command wrote: a deployment cell's ``eval.json``
+(one per deploy file, set and seed, written by ``recipes/evaluate.py`` through ``recipes/deploy_table.py``), a
+run's final ``eval.json`` and its ``metrics.csv`` (training failures), a measurement's JSON (the AUROC table, the
+oracle). Means and stds over seeds (population std, as the tables print) are computed with numpy, not through
+``bcf_trl.reports``. A printed value must equal the recomputed one at the digits printed, so a row edited by hand, a
+ratio of rounded values, or a cell replaced without its table fails here. The timings of §4 are machine-dependent
+and are not checked.
 """
 
 from __future__ import annotations
