@@ -236,7 +236,10 @@ BUDGET_50K = REPO / "results" / "panda" / "budget_50k"
 REACHER_SCREENS = {"product (today, trained floor 0.5)": "deployment",
                    "blend, one share (max), trained floor 0.5": "deployment_blend_max",
                    "blend, action disagreement, max, `--deploy-sigma-d 0.1`": "deployment_blend_actdis_max_sigma_d_0.1",
-                   "blend, action-space mixture (`action_mixture`), max, 30 goals": "deployment_blend_action_mixture_max"}
+                   "blend, action-space mixture (`action_mixture`), max, 30 goals": "deployment_blend_action_mixture_max",
+                   "product, one share (REDUCE max)": "deployment_product_max",
+                   "product, one share (REDUCE mean)": "deployment_product_mean",
+                   "product, disagreement alone, one share (max)": "deployment_product_disagreement_max"}
 
 
 def test_results_navigation_fusion_screens_are_the_committed_cells():
