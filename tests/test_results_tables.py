@@ -493,3 +493,27 @@ def test_results_reacher_budget_table_is_the_committed_cells():
         check(floor.group(1), tighter, "behind", f"{row[0]} behind, tighter floor")
         if floor.group(2):
             check(floor.group(2), tighter, "train", f"{row[0]} train, tighter floor")
+
+
+def test_results_training_under_one_share_table_is_the_committed_cells():
+    """Both columns: the default's campaign cells and the cells of the runs trained under the blend with one share."""
+    rows = table_after(RESULTS, "| | default (product, a share per joint) | trained under the blend, one share (max) |")
+    assert len(rows) == 5
+    panda, nav = REPO / "results" / "panda", REPO / "results" / "nav"
+    folders = ((BUDGET_50K / "deployment", NAV), (panda / "confidence" / "blend_max_50k" / "deployment",
+                                                  nav / "confidence" / "blend_max_20k" / "deployment"))
+    rrmc = cell_values(PANDA, "prior", "prior", "train")[0]["manipulability_mean"]
+    for column, (reacher, navigation) in zip((1, 2), folders):
+        cells = {region: cell_values(reacher, "bcf", "bcf", region) for region in ("train", "behind", "high")}
+        success, ratio = (x.strip() for x in rows[0][column].split(","))
+        check_mean_std(success, cells["train"], "success_rate", f"column {column} reacher train success")
+        assert_printed(ratio.rstrip("x"), stats(cells["train"], "manipulability_mean")[0] / rrmc, f"column {column} × RRMC")
+        success, limits = (x.strip() for x in rows[1][column].split(","))
+        check_mean_std(success, cells["behind"], "success_rate", f"column {column} behind success")
+        check_mean_std(limits, cells["behind"], "joint_limit_rate", f"column {column} behind joint limits")
+        check_mean_std(rows[2][column], cells["high"], "success_rate", f"column {column} high success")
+        for row, region, keys in ((rows[3], "train", ("spl", "collision_rate")),
+                                  (rows[4], "unseen", ("spl", "success_rate", "collision_rate"))):
+            values = cell_values(navigation, "bcf", "bcf", region)
+            for printed, key in zip(row[column].split(","), keys):
+                check_mean_std(printed.strip(), values, key, f"column {column} nav {region} {key}")
