@@ -74,16 +74,43 @@ def check_mean_std(text: str, values: list[dict], key: str, what: str) -> None:
         assert_printed(numbers[1], found[1], f"{what} std")
 
 
+def check_slashed(text: str, values: list[dict], keys: tuple[str, ...], what: str, sep: str = "/") -> None:
+    """``a / b / c`` (or ``a, b, c`` with ``sep``): one printed value (or ``mean ± std``) per key."""
+    parts = [part.strip() for part in text.split(sep)]
+    assert len(parts) == len(keys), f"{what}: {text!r} has {len(parts)} values, expected {keys}"
+    for printed, key in zip(parts, keys):
+        check_mean_std(printed, values, key, f"{what} {key}")
+
+
+def check_ratio_to_rrmc(printed: str, values: list[dict], region: str, what: str) -> None:
+    """``printed`` (``1.10`` or ``1.10x``) is the cells' mean manipulability over RRMC's in the campaign's ``region``."""
+    rrmc = cell_values(PANDA, "prior", "prior", region)[0]["manipulability_mean"]
+    assert_printed(printed.rstrip("x"), stats(values, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+
+
+def run_modes(runs: Path, seeds: tuple[int, ...] = SEEDS) -> list[dict]:
+    """Each seed's final training-time evaluation, ``runs/seed<k>/eval.json``: mode -> metrics."""
+    return [json.loads((runs / f"seed{k}" / "eval.json").read_text())["modes"] for k in seeds]
+
+
+def metrics_rows(run: Path) -> list[dict[str, str]]:
+    """A run's ``metrics.csv`` as one dict per row (empty strings where a row has no value)."""
+    lines = (run / "metrics.csv").read_text().splitlines()
+    return [dict(zip(lines[0].split(","), line.split(","))) for line in lines[1:]]
+
+
+def training_failures(runs: Path, columns: tuple[str, ...], seeds: tuple[int, ...] = SEEDS) -> list[dict]:
+    """Per seed, the episodes that ended in a failure while the run collected its frames (its metrics.csv)."""
+    return [{"failures": sum(float(row[c]) for row in metrics_rows(runs / f"seed{k}") for c in columns if row[c])}
+            for k in seeds]
+
+
 # ---------------------------------------------------------------- navigation
 
 NAV = REPO / "results" / "nav" / "deployment"
 NAV_NAMES = {"prior (apf)": ("prior", "prior"), "prior (potential field)": ("prior", "prior"),
              "policy alone": ("bcf", "policy"), "BCF's policy alone": ("bcf", "policy"), "BCF": ("bcf", "bcf"),
              "best baseline (CORE-RL)": ("corerl", "policy")}
-
-
-def nav_rows(marker: str, text: str = RESULTS) -> list[list[str]]:
-    return table_after(text, marker)
 
 
 def check_nav_row(row: list[str], with_steps: bool) -> None:
@@ -106,14 +133,14 @@ def check_nav_row(row: list[str], with_steps: bool) -> None:
 @pytest.mark.parametrize("marker", ["Table 1, the paper's simulation table on our arenas:",
                                     "Table 2, every baseline's deployed controller on the same episodes:"])
 def test_results_navigation_deployment_tables_are_the_committed_cells(marker):
-    rows = nav_rows(marker)
+    rows = table_after(RESULTS, marker)
     assert len(rows) >= 6
     for row in rows:
         check_nav_row(row, with_steps=True)
 
 
 def test_readme_navigation_table_is_the_committed_cells():
-    rows = nav_rows("**Navigation**: 20 000 training frames per run", README)
+    rows = table_after(README, "**Navigation**: 20 000 training frames per run")
     assert len(rows) == 8
     for row in rows:
         check_nav_row(row, with_steps=False)
@@ -170,38 +197,15 @@ def test_reacher_110k_deployment_tables_are_the_committed_cells(text, marker):
         region, controller = row[0], row[1]
         folder, algo, mode = LONG_NAMES[controller]
         values = cell_values(LONG / folder, algo, mode, region)
-        rrmc = cell_values(PANDA, "prior", "prior", region)[0]["manipulability_mean"]
         what = f"panda 110k {region} {controller}"
         check_mean_std(row[2], values, "success_rate", f"{what} success")
         manipulability, ratio = re.match(r"(.*) \((.*)\)", row[3]).groups()
         check_mean_std(manipulability, values, "manipulability_mean", f"{what} manipulability")
-        assert_printed(ratio, stats(values, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
-        collisions, joint_limits = (x.strip() for x in row[4].split("/"))
-        check_mean_std(collisions, values, "collision_rate", f"{what} collisions")
-        check_mean_std(joint_limits, values, "joint_limit_rate", f"{what} joint limits")
+        check_ratio_to_rrmc(ratio, values, region, what)
+        check_slashed(row[4], values, ("collision_rate", "joint_limit_rate"), what)
 
 
 # ---------------------------------------------------------------- the training summaries
-
-def final_evaluations(root: Path, algo: str, mode: str) -> list[dict]:
-    return [json.loads((root / algo / f"seed{k}" / "eval.json").read_text())["modes"][mode] for k in SEEDS]
-
-
-def training_failures(root: Path, algo: str, columns: tuple[str, ...]) -> list[dict]:
-    return training_failures_of(root / algo, SEEDS, columns)
-
-
-def training_failures_of(runs: Path, seeds: tuple[int, ...], columns: tuple[str, ...]) -> list[dict]:
-    """Per seed, the episodes that ended in a failure while the run collected its frames (its metrics.csv)."""
-    counts = []
-    for k in seeds:
-        lines = (runs / f"seed{k}" / "metrics.csv").read_text().splitlines()
-        header = lines[0].split(",")
-        index = [header.index(c) for c in columns]
-        total = sum(float(cells[i]) for cells in (line.split(",") for line in lines[1:]) for i in index if cells[i])
-        counts.append({"failures": total})
-    return counts
-
 
 @pytest.mark.parametrize("env, marker, quality, failures", [
     ("nav", "| algorithm (deployed mode) | success | SPL | SPL − prior", "spl", ("train/collisions",)),
@@ -215,12 +219,12 @@ def test_results_campaign_summaries_are_the_committed_runs(env, marker, quality,
     for row in rows:
         algo, mode = re.match(r"(\w+) \((.*)\)", row[0]).groups()
         mode = "policy" if mode == "policy alone" else mode
-        values = final_evaluations(root, algo, mode)
+        values = [modes[mode] for modes in run_modes(root / algo)]
         what = f"{env} summary {row[0]}"
         check_mean_std(row[1], values, "success_rate", f"{what} success")
         check_mean_std(row[2], values, quality, f"{what} {quality}")
         if row[5] != "(same runs)":  # the failures column: "mean ± std (per 10k frames)"
-            check_mean_std(row[5].split("(")[0].strip(), training_failures(root, algo, failures), "failures",
+            check_mean_std(row[5].split("(")[0].strip(), training_failures(root / algo, failures), "failures",
                            f"{what} failures in training")
 
 
@@ -249,9 +253,7 @@ def test_results_navigation_fusion_screens_are_the_committed_cells():
         folder = SCREENS / NAV_SCREENS[row[0]]
         for region, text, keys in (("train", row[1], ("spl", "collision_rate")),
                                    ("unseen", row[2], ("spl", "success_rate", "collision_rate"))):
-            values = cell_values(folder, "bcf", "bcf", region)
-            for printed, key in zip(text.split("/"), keys):
-                check_mean_std(printed.strip(), values, key, f"nav screen {row[0]} {region} {key}")
+            check_slashed(text, cell_values(folder, "bcf", "bcf", region), keys, f"nav screen {row[0]} {region}")
 
 
 def test_results_reacher_fusion_screens_are_the_committed_cells():
@@ -263,24 +265,13 @@ def test_results_reacher_fusion_screens_are_the_committed_cells():
         train = cell_values(folder, "bcf", "bcf", "train")
         success, ratio = (x.strip() for x in row[1].split(","))
         check_mean_std(success, train, "success_rate", f"{what} train success")
-        rrmc = cell_values(PANDA, "prior", "prior", "train")[0]["manipulability_mean"]
-        assert_printed(ratio.rstrip("x"), stats(train, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
-        behind = cell_values(folder, "bcf", "bcf", "behind")
-        success, joint_limits = (x.strip() for x in row[2].split(","))
-        check_mean_std(success, behind, "success_rate", f"{what} behind success")
-        check_mean_std(joint_limits, behind, "joint_limit_rate", f"{what} behind joint limits")
+        check_ratio_to_rrmc(ratio, train, "train", what)
+        check_slashed(row[2], cell_values(folder, "bcf", "bcf", "behind"), ("success_rate", "joint_limit_rate"),
+                      f"{what} behind", sep=",")
         check_mean_std(row[3], cell_values(folder, "bcf", "bcf", "high"), "success_rate", f"{what} high success")
 
 
 # ---------------------------------------------------------------- the navigation ablations (§3)
-
-def check_slashed(text: str, values: list[dict], keys: tuple[str, ...], what: str) -> None:
-    """``a / b / c``: one printed value (or ``mean ± std``) per key."""
-    parts = [part.strip() for part in text.split("/")]
-    assert len(parts) == len(keys), f"{what}: {text!r} has {len(parts)} values, expected {keys}"
-    for printed, key in zip(parts, keys):
-        check_mean_std(printed, values, key, f"{what} {key}")
-
 
 NAV_OUTCOME = ("spl", "success_rate", "collision_rate")
 
@@ -363,8 +354,7 @@ def test_results_share_gate_table_is_the_committed_cells():
         train = cell_values(folder, algo, "bcf", "train")
         success, ratio = re.match(r"(.*) at (.*)x", row[1]).groups()
         check_mean_std(success, train, "success_rate", f"{what} train success")
-        rrmc = cell_values(PANDA, "prior", "prior", "train")[0]["manipulability_mean"]
-        assert_printed(ratio, stats(train, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+        check_ratio_to_rrmc(ratio, train, "train", what)
         behind = cell_values(folder, algo, "bcf", "behind")
         check_mean_std(row[2].split(",")[0].split(" (")[0].strip(), behind, "success_rate", f"{what} behind success")
         limits = re.search(r"joint limits (\d\.\d+)", row[2])
@@ -382,14 +372,14 @@ def test_results_reacher_110k_training_summary_is_the_committed_runs():
     assert [row[0] for row in rows] == list(names)
     for row in rows:
         algo, mode = names[row[0]]
-        values = final_evaluations(LONG, algo, mode)
-        rrmc = np.mean([v["prior"]["manipulability_mean"] for v in
-                        (json.loads((LONG / algo / f"seed{k}" / "eval.json").read_text())["modes"] for k in SEEDS)])
+        runs = run_modes(LONG / algo)
+        values = [modes[mode] for modes in runs]
+        rrmc = np.mean([modes["prior"]["manipulability_mean"] for modes in runs])  # the runs' own 20 goals
         check_mean_std(row[1], values, "success_rate", f"110k {row[0]} success")
         manipulability, ratio = re.match(r"(.*) \((.*)\)", row[2]).groups()
         check_mean_std(manipulability, values, "manipulability_mean", f"110k {row[0]} manipulability")
         assert_printed(ratio, stats(values, "manipulability_mean")[0] / rrmc, f"110k {row[0]} × RRMC")
-        failures = training_failures(LONG, algo, ("train/collisions", "train/joint_limits"))
+        failures = training_failures(LONG / algo, ("train/collisions", "train/joint_limits"))
         check_mean_std(row[4], failures, "failures", f"110k {row[0]} failures in training")
 
 
@@ -399,13 +389,13 @@ def test_results_sigma_d_training_table_is_the_committed_runs():
     assert [row[0].split()[0] for row in rows] == ["0.1", "0.25", "0.5", "1.0", "2.0"]
     for row in rows:
         algo, what = f"bcf_sd{row[0].split()[0]}", f"σ_d {row[0]} training"
-        runs = [json.loads((root / algo / f"seed{k}" / "eval.json").read_text())["modes"] for k in (0, 1)]
+        runs = run_modes(root / algo, (0, 1))
         bcf, policy = [r["bcf"] for r in runs], [r["policy"] for r in runs]
         check_mean_std(row[1], bcf, "spl", f"{what} BCF SPL")
         check_mean_std(row[2], bcf, "success_rate", f"{what} BCF success")
         check_slashed(row[3], policy, ("spl", "success_rate"), f"{what} policy alone")
         check_mean_std(row[5], bcf, "prior_share_mean", f"{what} prior share")
-        collisions = training_failures_of(root / algo, (0, 1), ("train/collisions",))
+        collisions = training_failures(root / algo, ("train/collisions",), (0, 1))
         check_mean_std(row[6], collisions, "failures", f"{what} collisions in training")
 
 
@@ -416,17 +406,17 @@ def test_results_prior_competence_table_is_the_committed_runs():
     assert [row[0] for row in rows] == [*folders, "none (SAC)"]
     for row in rows[:-1]:
         algo, what = folders[row[0]], f"prior {row[0]}"
-        runs = [json.loads((root / algo / f"seed{k}" / "eval.json").read_text())["modes"] for k in (0, 1)]
+        runs = run_modes(root / algo, (0, 1))
         check_slashed(row[1], [r["prior"] for r in runs], ("spl", "success_rate"), f"{what} prior alone")
         check_slashed(row[2], [r["bcf"] for r in runs], ("spl", "success_rate"), f"{what} BCF")
         check_slashed(row[3], [r["policy"] for r in runs], ("spl", "success_rate"), f"{what} policy alone")
         check_mean_std(row[4], [r["bcf"] for r in runs], "prior_share_mean", f"{what} prior share")
-        check_mean_std(row[5], training_failures_of(root / algo, (0, 1), ("train/collisions",)), "failures",
+        check_mean_std(row[5], training_failures(root / algo, ("train/collisions",), (0, 1)), "failures",
                        f"{what} collisions in training")
         check_mean_std(row[6], [r["bcf"] for r in runs], "collision_rate", f"{what} final BCF collisions")
-    sac = [json.loads((root / "sac" / f"seed{k}" / "eval.json").read_text())["modes"] for k in (0, 1)]
+    sac = run_modes(root / "sac", (0, 1))
     check_slashed(rows[-1][3], [r["policy"] for r in sac], ("spl", "success_rate"), "SAC policy")
-    check_mean_std(rows[-1][5], training_failures_of(root / "sac", (0, 1), ("train/collisions",)), "failures",
+    check_mean_std(rows[-1][5], training_failures(root / "sac", ("train/collisions",), (0, 1)), "failures",
                    "SAC collisions in training")
 
 
@@ -438,8 +428,7 @@ def test_results_arena_switch_table_is_the_committed_runs():
         arena, algo, seed = re.match(r"cluttered → (\w+), (\w+), seed (\d)", row[0]).groups()
         algo = algo.lower()
         run = REPO / "results" / "nav" / "ablations" / f"arena_switch_{arena}" / algo / f"seed{seed}"
-        lines = (run / "metrics.csv").read_text().splitlines()
-        table = [dict(zip(lines[0].split(","), line.split(","))) for line in lines[1:]]
+        table = metrics_rows(run)
         evals = {int(r["frames"]): r for r in table if r.get("eval/policy/success_rate")}
         modes = ("bcf", "policy", "prior") if algo == "bcf" else ("policy",)
         for text, mode in zip(row[1:], modes):
@@ -483,9 +472,8 @@ def test_results_reacher_budget_table_is_the_committed_cells():
         def check(text: str, folder: Path, region: str, what: str) -> None:
             values = cell_values(folder, algo, "bcf", region)
             success, ratio = (x.strip() for x in text.split(","))
-            rrmc = cell_values(PANDA, "prior", "prior", region)[0]["manipulability_mean"]
             check_mean_std(success, values, "success_rate", f"{what} success")
-            assert_printed(ratio, stats(values, "manipulability_mean")[0] / rrmc, f"{what} × RRMC")
+            check_ratio_to_rrmc(ratio, values, region, what)
 
         check(row[1], trained, "train", f"{row[0]} train")
         check(row[2], trained, "behind", f"{row[0]} behind")
@@ -502,18 +490,15 @@ def test_results_training_under_one_share_table_is_the_committed_cells():
     panda, nav = REPO / "results" / "panda", REPO / "results" / "nav"
     folders = ((BUDGET_50K / "deployment", NAV), (panda / "confidence" / "blend_max_50k" / "deployment",
                                                   nav / "confidence" / "blend_max_20k" / "deployment"))
-    rrmc = cell_values(PANDA, "prior", "prior", "train")[0]["manipulability_mean"]
     for column, (reacher, navigation) in zip((1, 2), folders):
         cells = {region: cell_values(reacher, "bcf", "bcf", region) for region in ("train", "behind", "high")}
         success, ratio = (x.strip() for x in rows[0][column].split(","))
         check_mean_std(success, cells["train"], "success_rate", f"column {column} reacher train success")
-        assert_printed(ratio.rstrip("x"), stats(cells["train"], "manipulability_mean")[0] / rrmc, f"column {column} × RRMC")
-        success, limits = (x.strip() for x in rows[1][column].split(","))
-        check_mean_std(success, cells["behind"], "success_rate", f"column {column} behind success")
-        check_mean_std(limits, cells["behind"], "joint_limit_rate", f"column {column} behind joint limits")
+        check_ratio_to_rrmc(ratio, cells["train"], "train", f"column {column}")
+        check_slashed(rows[1][column], cells["behind"], ("success_rate", "joint_limit_rate"), f"column {column} behind",
+                      sep=",")
         check_mean_std(rows[2][column], cells["high"], "success_rate", f"column {column} high success")
         for row, region, keys in ((rows[3], "train", ("spl", "collision_rate")),
                                   (rows[4], "unseen", ("spl", "success_rate", "collision_rate"))):
-            values = cell_values(navigation, "bcf", "bcf", region)
-            for printed, key in zip(row[column].split(","), keys):
-                check_mean_std(printed.strip(), values, key, f"column {column} nav {region} {key}")
+            check_slashed(row[column], cell_values(navigation, "bcf", "bcf", region), keys, f"column {column} nav {region}",
+                          sep=",")
