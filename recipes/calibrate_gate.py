@@ -7,7 +7,7 @@ BCF (the file's own fusion) is rolled out deterministically on ``EPISODES`` epis
 distribution (its own env options), seeded ``SEED``: keep it apart from the evaluation seeds the gated file
 is then scored on. On every state of those episodes the policy's action-units spread (``--spread``; reduced
 over the action by ``--share-reduce``) is read, and its two ``--quantiles`` become the gate's ``[low, high]``
-(``bcf_trl.reports.gate_calibration``). The output is the same networks under the gated blend
+(``bcf_trl.trainers.calibration``). The output is the same networks under the gated blend
 (``fusion=blend``, the spread, the reduction, ``share_gate``), a deploy file that ``recipes/evaluate.py`` and
 ``recipes/deploy_table.py`` read like any other. The last line of stdout is the calibration as JSON (also
 written beside the file as ``gate.json``).
@@ -33,12 +33,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quantiles", nargs=2, type=float, default=[0.5, 0.95], metavar=("Q_LOW", "Q_HIGH"))
     parser.add_argument("--spread", default="action_disagreement", help="action_disagreement | action_mixture")
     parser.add_argument("--share-reduce", default="max", help="none | max | mean")
+    parser.add_argument("--as-ood-gate", action="store_true",
+                        help="write the gate as a floor on the file's own share (ood_gate; the largest dimension's "
+                             "action disagreement) instead of replacing the fusion by the gated blend")
+    parser.add_argument("--default-deployment", action="store_true",
+                        help="resolve the task's default deployment (recipes/config/deployment_env/<env>.yaml: its "
+                             "share_reduce and calibrated ood_gate) as a finished training run does, for a file "
+                             "trained before it existed; --episodes, --seed and --quantiles are then the config's")
     parser.add_argument("--out", type=Path, required=True, help="the gated deploy file to write")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if not deploy_file_exists(args.file):
         fail(f"--file: no such file {str(args.file)!r}")
     if args.episodes < 1:
         fail(f"--episodes: expected a positive integer, got {args.episodes}")
+    if args.as_ood_gate and (args.spread, args.share_reduce) != ("action_disagreement", "max"):
+        fail("--as-ood-gate: the floor reads the largest dimension's action disagreement; "
+             "leave --spread action_disagreement and --share-reduce max")
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         fail(f"--out: {str(args.out)!r} is the input file; write the gated file elsewhere")
 
@@ -48,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
         from bcf_trl.core.exceptions import ConfigError
         from bcf_trl.deploy.deploy_file import deploy_state, write_deploy_file
         from bcf_trl.reports.evaluate_cli import prepare_evaluation
-        from bcf_trl.reports.gate_calibration import calibrate_gate, gated_config
+        from bcf_trl.trainers.calibration import calibrate_gate, gated_config, ood_gated_config
         from bcf_trl.trainers.evaluation import rollout_mode
 
         state = load_checkpoint(args.file)
@@ -56,6 +66,9 @@ def main(argv: list[str] | None = None) -> None:
         if algo != "bcf":
             raise ConfigError(f"--file: {str(args.file)!r} is not a BCF run; the gate fuses BCF's ensemble with its prior")
         env_name = state["env_name"]
+        if args.default_deployment:
+            write_default_deployment(state, args.file, args.out, compose_config(CONFIG_DIR, "config", [f"env={env_name}"]))
+            return
         command = [f"env={env_name}", f"checkpoint={args.file}", f"episodes={args.episodes}", f"seed={args.seed}", "progress=false"]
         _, env, agent, _ = prepare_evaluation(compose_config(CONFIG_DIR, "evaluate", command), command)
         rollout = rollout_mode(env, agent.policy, "bcf", args.seed)
@@ -63,12 +76,47 @@ def main(argv: list[str] | None = None) -> None:
         calibration = calibrate_gate(rollout, args.spread, args.share_reduce, args.quantiles)
         if not is_deploy_file(state):
             state = deploy_state(args.file)
-        state = {**state, "config": gated_config(state["config"], calibration["share_gate"], args.spread, args.share_reduce)}
+        if args.as_ood_gate:
+            config = ood_gated_config(state["config"], calibration["share_gate"])
+        else:
+            config = gated_config(state["config"], calibration["share_gate"], args.spread, args.share_reduce)
+        state = {**state, "config": config}
         write_deploy_file(state, args.out)
         record = {"file": str(args.file), "out": str(args.out), "env": env_name, "episodes": args.episodes,
-                  "seed": args.seed, "spread": args.spread, "share_reduce": args.share_reduce, **calibration}
+                  "seed": args.seed, "spread": args.spread, "share_reduce": args.share_reduce,
+                  "as_ood_gate": args.as_ood_gate, **calibration}
         (args.out.parent / "gate.json").write_text(json.dumps(record, indent=2) + "\n")
         print(json.dumps(record))
+
+
+def write_default_deployment(state: dict, file: Path, out: Path, task_cfg: dict) -> None:
+    """``file`` deployed as a run of today's configuration deploys: the task's ``deployment`` block resolved by
+    the trainer's own function on the file's networks and fusion, written as ``export`` writes it."""
+    from bcf_trl.algorithms.agent import make_agent
+    from bcf_trl.config.task_env import make_task_env
+    from bcf_trl.config.validate import deployed_config, validate_deployment
+    from bcf_trl.core.checkpoint import is_deploy_file
+    from bcf_trl.core.exceptions import ConfigError
+    from bcf_trl.deploy.deploy_file import deploy_state, write_deploy_file
+    from bcf_trl.trainers.calibration import calibrate_deployment
+
+    if not is_deploy_file(state):
+        state = deploy_state(file)
+    trained = state["config"]
+    if (trained.get("deployment") or {}).get("resolved"):
+        raise ConfigError(f"--file: {str(file)!r} already deploys with a resolved deployment")
+    block = task_cfg["deployment"]
+    validate_deployment(block)
+    cfg = {**trained, "deployment": block}
+    agent = make_agent(cfg, make_task_env(cfg, 1))
+    agent.load_policy_state_dict(state["policy"])
+    resolved = calibrate_deployment(cfg, agent.policy)
+    if resolved is None:
+        raise ConfigError(f"--default-deployment: env={state['env_name']} deploys BCF as it trains; nothing to write")
+    write_deploy_file({**state, "config": deployed_config(cfg, resolved)}, out)
+    record = {"file": str(file), "out": str(out), "env": state["env_name"], **resolved}
+    (out.parent / "gate.json").write_text(json.dumps(record, indent=2) + "\n")
+    print(json.dumps(record))
 
 
 if __name__ == "__main__":

@@ -57,7 +57,7 @@ BAD_TRAINING = [
     (["prior_space=tanh"], "prior_space", "unknown choice", r"unknown value 'tanh'; choose one of \[.*'atanh_mean'"),
     (["fusion=sum"], "fusion", "unknown choice", r"unknown value 'sum'; choose one of \['product', 'blend'\]$"),
     (["policy_spread=own"], "policy_spread", "unknown choice", r"unknown value 'own'; choose one of \[.*'action_mixture'\]$"),
-    (["share_reduce=min"], "share_reduce", "unknown choice", r"unknown value 'min'; choose one of \['none', 'max', 'mean'\]$"),
+    (["share_reduce=min"], "share_reduce", "unknown choice", r"unknown value 'min'; choose one of \['none', 'max', 'mean', 'pooled', 'task'\]$"),
     (["policy_spread=action_disagreement", "share_gate=[0.3,0.1]"], "share_gate", "range", r"expected finite 0 <= low < high, got \[0\.3, 0\.1\]$"),
     (["share_gate=[0.1,0.3]"], "share_gate", "gate on a pre-squash spread", r"gates a spread in action units; policy_spread must be one of \[.*\], got 'mixture'$"),
     (["optim.gamma=1.5"], "optim.gamma", "range", r"must lie in \(0\.0, 1\.0\], got 1\.5$"),

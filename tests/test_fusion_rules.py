@@ -58,18 +58,21 @@ def reference(spread, reduce="none"):
         if spread == "action_mixture":
             # The law of total variance over members, on the executed action.
             policy_var = policy_var + variances.mean(0)
-        share = policy_var / (policy_var + SIGMA_D**2)
     else:
         policy_std = np.sqrt((sd**2).mean(0) + disagreement**2) if spread == "mixture" else disagreement
-        share = policy_std**2 / (policy_std**2 + SIGMA_D**2)
-    if reduce != "none":
+        policy_var = policy_std**2
+    share = policy_var / (policy_var + SIGMA_D**2)
+    if reduce == "pooled":
+        # The share of the product of two isotropic Gaussians, each expert's variance its average over dimensions.
+        share = np.full_like(share, policy_var.mean() / (policy_var.mean() + SIGMA_D**2))
+    elif reduce != "none":
         share = np.full_like(share, share.max() if reduce == "max" else share.mean())
     product = np.tanh(mean + share * (prior_loc - mean))
     blend = share * PRIOR + (1 - share) * np.tanh(mean)
     return share, product, blend
 
 
-@pytest.mark.parametrize("reduce", ["none", "max", "mean"])
+@pytest.mark.parametrize("reduce", ["none", "max", "mean", "pooled"])
 @pytest.mark.parametrize("spread", ["mixture", "disagreement", "action_disagreement", "action_mixture"])
 @pytest.mark.parametrize("fusion", ["product", "blend"])
 def test_deterministic_action_matches_the_definition(fusion, spread, reduce):
@@ -156,6 +159,15 @@ def test_unknown_rule_and_spread_are_refused():
         make_policy("sum")
     with pytest.raises(ConfigError, match="policy_spread: expected one of"):
         make_policy("blend", "own")
+    with pytest.raises(ConfigError, match="share_reduce: expected one of"):
+        make_policy("product", "mixture", "median")
+
+
+def test_pooled_share_is_refused_with_a_gate():
+    actor = EnsembleActor(FixedHead(LOCS, SCALES), len(LOCS))
+    prior = ControlPrior(ConstantController(), sigma_d=SIGMA_D, sigma_model=0.0, num_samples=4, space="atanh_mean")
+    with pytest.raises(ConfigError, match="share_reduce: 'pooled'"):
+        BCFPolicy(actor, prior, fusion="blend", policy_spread="action_disagreement", share_reduce="pooled", share_gate=(0.1, 0.2))
 
 
 def test_blend_with_a_broken_ensemble_executes_the_prior():
@@ -166,3 +178,39 @@ def test_blend_with_a_broken_ensemble_executes_the_prior():
     assert bool(td["fallback"].all())
     assert torch.allclose(td["action"], PRIOR_ACTION.expand(4, 2), atol=1e-6)
     assert math.isfinite(float(td["action"].abs().max()))
+
+
+def test_task_share_is_refused_for_a_controller_without_task_weights():
+    actor = EnsembleActor(FixedHead(LOCS, SCALES), len(LOCS))
+    prior = ControlPrior(ConstantController(), sigma_d=SIGMA_D, sigma_model=0.0, num_samples=4, space="atanh_mean")
+    with pytest.raises(ConfigError, match="share_reduce: 'task' needs a controller"):
+        BCFPolicy(actor, prior, share_reduce="task")
+
+
+@pytest.mark.parametrize("gate", [(0.01, 0.02), (0.2, 0.4), (5.0, 6.0)])
+@pytest.mark.parametrize("reduce", ["none", "pooled"])
+def test_ood_gate_floors_the_share_at_the_gate_of_the_largest_action_disagreement(gate, reduce):
+    # The floor from its definition: a piecewise-linear gate on the largest dimension's std over members of
+    # E[tanh(u_m)] (float64 Monte Carlo), and the product's fused mean u + s (p - u) with s = max(share, floor).
+    share, _, _ = reference("mixture", reduce)
+    mu = np.array(LOCS, dtype=np.float64)
+    means, _ = member_action_moments(mu, np.array(SCALES, dtype=np.float64))
+    disagreement = np.sqrt(means.var(0)).max()
+    floor = np.clip((disagreement - gate[0]) / (gate[1] - gate[0]), 0.0, 1.0)
+    share = np.maximum(share, floor)
+    mean = mu.mean(0)
+    expected = np.tanh(mean + share * (np.arctanh(PRIOR) - mean))
+    actor = EnsembleActor(FixedHead(LOCS, SCALES), len(LOCS))
+    prior = ControlPrior(ConstantController(), sigma_d=SIGMA_D, sigma_model=0.0, num_samples=4, space="atanh_mean")
+    policy = BCFPolicy(actor, prior, share_reduce=reduce, ood_gate=gate)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = policy(observation())
+    assert torch.allclose(td["prior_share"].double(), torch.as_tensor(share).expand(4, 2), atol=2e-4)
+    assert torch.allclose(td["action"].double(), torch.as_tensor(expected).expand(4, 2), atol=2e-4)
+
+
+def test_bad_ood_gate_is_one_line_naming_it():
+    actor = EnsembleActor(FixedHead(LOCS, SCALES), len(LOCS))
+    prior = ControlPrior(ConstantController(), sigma_d=SIGMA_D, sigma_model=0.0, num_samples=4, space="atanh_mean")
+    with pytest.raises(ConfigError, match="^ood_gate"):
+        BCFPolicy(actor, prior, ood_gate=(0.3, 0.1))

@@ -266,3 +266,38 @@ def test_rrmc_closed_form_equals_minks_qp_per_sample(env) -> None:
 def test_rrmc_closed_form_option_is_checked(env) -> None:
     with pytest.raises(ConfigError, match="^closed_form: "):
         RRMCController.from_env(env, closed_form="yes")
+
+
+@pytest.mark.parametrize("name", ["rrmc", "mmc"])
+def test_task_weights_are_the_flanges_squared_speed_per_unit_action(env, name: str) -> None:
+    # w_j = ||dp/da_j||^2, from the independent DH chain by central differences, with a_j = qdot_j / scale_j.
+    controller = make_controller(name, env)
+    scale = np.asarray(env.velocity_scale, dtype=np.float64)
+    rng = np.random.default_rng(4)
+    q = rng.uniform(Q_MIN + 0.1, Q_MAX - 0.1, size=(5, 7))
+    expected = np.stack([np.square(dh_jacobian(row)[:3]).sum(0) * scale**2 for row in q])
+    np.testing.assert_allclose(controller.task_weights(q), expected, rtol=1e-5, atol=1e-9)
+    _, info = split_controller_output(controller(_sensors(q, np.tile([0.45, 0.0, 0.4], (5, 1)))))
+    np.testing.assert_allclose(info["task_weight"].double().numpy(), expected, rtol=1e-5, atol=1e-7)
+
+
+def test_task_share_is_the_share_of_the_flange_velocitys_variance(env) -> None:
+    # Independent joint noise of variances v (policy) and s (prior) in action units moves the flange with
+    # velocity J_p diag(scale) a: the share of the policy's in the two experts' summed E||v_ee||^2, by Monte Carlo.
+    from bcf_trl.modules.fusion import reduce_share
+
+    controller = make_controller("rrmc", env)
+    scale = np.asarray(env.velocity_scale, dtype=np.float64)
+    jac = dh_jacobian(Q_READY)[:3] * scale[None]
+    rng = np.random.default_rng(5)
+    policy_var = rng.uniform(0.01, 2.0, 7)
+    prior_var = np.full(7, 0.25)
+    draws = 400_000
+    ee_policy = (rng.standard_normal((draws, 7)) * np.sqrt(policy_var)) @ jac.T
+    ee_prior = (rng.standard_normal((draws, 7)) * np.sqrt(prior_var)) @ jac.T
+    p, r = np.square(ee_policy).sum(-1).mean(), np.square(ee_prior).sum(-1).mean()
+    weights = torch.as_tensor(controller.task_weights(Q_READY[None]))
+    pv, qv = torch.as_tensor(policy_var)[None], torch.as_tensor(prior_var)[None]
+    share = reduce_share(pv / (pv + qv), pv, qv, "task", weights)
+    assert share.shape == (1, 7) and torch.all(share == share[0, 0])
+    assert float(share[0, 0]) == pytest.approx(p / (p + r), rel=5e-3)

@@ -95,6 +95,50 @@ def test_training_leaves_the_run_folder(fixture, keys, request):
     assert {group["lr"] for group in state["agent"]["optimiser"]["param_groups"]} == {lr}
 
 
+def largest_action_disagreement(loc: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """[states] the largest joint's std over members of E[tanh(u_m)], u_m ~ N(loc, scale^2), by Gauss-Hermite
+    quadrature (60 nodes) in float64: written here from the definition, apart from the package's moments."""
+    nodes, weights = np.polynomial.hermite.hermgauss(60)
+    means = (np.tanh(loc[..., None] + np.sqrt(2.0) * scale[..., None] * nodes) * weights).sum(-1) / np.sqrt(np.pi)
+    return means.std(-2).max(-1)
+
+
+def test_a_finished_panda_run_deploys_with_the_calibrated_floor_and_one_share(panda_run, nav_run, tmp_path):
+    # deployment_env/panda.yaml: one pooled share and an ood_gate whose thresholds are the 0.9 / 0.99 quantiles
+    # of the largest joint's action disagreement on BCF's rollouts of 20 training-distribution episodes, seed 1000.
+    from bcf_trl.algorithms.agent import make_agent
+    from bcf_trl.config.task_env import make_task_env
+    from bcf_trl.trainers.evaluation import rollout_mode
+
+    state = read_file(panda_run / "checkpoint.pt")
+    resolved = state["deployment"]
+    assert resolved["share_reduce"] == "pooled" and resolved["calibration"]["quantiles"] == [0.9, 0.99]
+    assert json.loads((panda_run / "eval.json").read_text())["deployment"] == resolved
+    assert "deployment" not in read_file(nav_run / "checkpoint.pt")  # nav deploys as it trains
+    cfg = state["config"]  # the trained fusion: the calibration rolls BCF out as it explored
+    assert cfg["share_reduce"] == "none" and cfg.get("ood_gate") is None
+    agent = make_agent(cfg, make_task_env(cfg, 1))
+    agent.load_state_dict(state["agent"])
+    rollout = rollout_mode(make_task_env(cfg, 20), agent.policy, "bcf", 1000)
+    done = rollout["next", "done"].squeeze(-1).numpy()
+    steps = done.shape[1]
+    last = np.where(done.any(1), done.argmax(1), steps - 1)
+    inside = np.arange(steps)[None, :] <= last[:, None]  # each world's first episode
+    values = largest_action_disagreement(rollout["ensemble_loc"].double().numpy(), rollout["ensemble_scale"].double().numpy())[inside]
+    np.testing.assert_allclose(resolved["ood_gate"], np.quantile(values, [0.9, 0.99]), rtol=1e-6)
+    # The deploy file fuses as the run deploys, and so does an evaluation of the checkpoint itself.
+    out = tmp_path / "policy.pt"
+    run(REPO / "recipes" / "export.py", f"checkpoint={panda_run / 'checkpoint.pt'}", f"out={out}")
+    deployed = read_file(out)["config"]
+    assert deployed["share_reduce"] == "pooled" and deployed["ood_gate"] == resolved["ood_gate"]
+    # calibrate_gate.py --default-deployment, on the same weights written before there was a deployment,
+    # resolves the same thresholds through the recipe's path.
+    bare = tmp_path / "bare.pt"
+    torch.save({k: v for k, v in state.items() if k != "deployment"}, bare)
+    proc = run(REPO / "recipes" / "calibrate_gate.py", "--file", str(bare), "--default-deployment", "--out", str(tmp_path / "redeployed" / "policy.pt"))
+    assert last_json(proc.stdout)["ood_gate"] == resolved["ood_gate"]
+
+
 @pytest.mark.parametrize("fixture, env_name, keys", [("nav_run", "nav", NAV_KEYS), ("panda_run", "panda", PANDA_KEYS)])
 def test_evaluate_checkpoint_prints_all_three_modes(fixture, env_name, keys, request, tmp_path):
     run_dir = request.getfixturevalue(fixture)

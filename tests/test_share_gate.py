@@ -24,7 +24,7 @@ from bcf_trl.modules.ensemble import EnsembleActor
 from bcf_trl.modules.fusion import MIN_DISAGREEMENT, check_share_gate, gate_share
 from bcf_trl.modules.policy import BCFPolicy
 from bcf_trl.priors import ControlPrior
-from bcf_trl.reports.gate_calibration import calibrate_gate
+from bcf_trl.trainers.calibration import calibrate_gate
 from test_bcf_policy import PRIOR_ACTION, ConstantController, FixedHead
 
 REPO = Path(__file__).resolve().parents[1]

@@ -7,6 +7,7 @@ defaults:
   - prior: ${env}          # the task's default prior: prior/nav.yaml -> apf, prior/panda.yaml -> rrmc
   - _self_
   - optim_env: ${env}      # the task's own optim settings over the shared ones below (optim_env/panda.yaml: lr)
+  - deployment_env: ${env} # how the task's BCF deploys, over the deployment block below (deployment_env/panda.yaml)
   - algo: bcf              # last: an algorithm whose paper or reference code trains otherwise sets its own optim.*
                            # in an `optim:` block of algo/<name>.yaml (`# @package _global_`; algo/sac.yaml), over both
 
@@ -41,8 +42,18 @@ fusion: product            # how BCF acts on the two Gaussians (bcf_trl.fusion.F
                            #   blend: s * prior action + (1 - s) * tanh(policy mean), s the product's prior share
 policy_spread: mixture     # the policy's std in the product: mixture (the members' own std and their disagreement)
                            # or disagreement (the std of the members' means alone)
-share_reduce: none         # none: a prior share per action dimension (the paper's); max | mean: one share for the
-                           # whole action, the dimensions' largest or mean
+share_reduce: none         # none: a prior share per action dimension (the paper's); max | mean | pooled | task: one share
+                           # for the whole action, the dimensions' largest, mean, sum(var_pol) / sum(var_pol + var_prior), or that weighted by how
+                           # far each dimension moves the task (the reacher's flange: J_p's column norms)
+ood_gate: null             # null: no floor; [low, high]: the prior's share is at least the linear gate of the largest
+                           # dimension's action disagreement between low and high (deployment.ood_gate calibrates them)
+deployment:                # how a trained BCF deploys (the deploy file, eval.json); exploration keeps the keys above.
+  share_reduce: null       #   null: the training's share_reduce; none | max | mean | pooled | task
+  ood_gate: null           #   null: no floor; [q_low, q_high]: after training, BCF's rollouts of calibration_episodes
+                           #   episodes of the training distribution give the largest dimension's action disagreement's
+                           #   two quantiles, and the prior's share is at least the linear gate between them (ood_gate)
+  calibration_episodes: 20
+  calibration_seed: 1000   # apart from every evaluation seed
 share_gate: null           # null: the product's share; [low, high]: the prior's share rises linearly from 0 at the
                            # policy's action-units spread `low` to 1 at `high` (policy_spread action_*; recipes/calibrate_gate.py)
 

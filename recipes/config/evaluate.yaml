@@ -9,7 +9,7 @@ defaults:
 checkpoint: null       # a checkpoint.pt of recipes/bcf_sac.py or a deploy file of recipes/export.py (not needed with algo=prior)
 deploy_sigma_d: null   # the prior's std floor at deployment instead of the checkpoint's (smaller: trust the prior more)
 deploy_fusion: null    # BCF's fusion rule at deployment instead of the checkpoint's (product | blend)
-deploy_share_reduce: null # one prior share for the whole action at deployment (none | max | mean)
+deploy_share_reduce: null # one prior share for the whole action at deployment (none | max | mean | pooled | task)
 deploy_policy_spread: null # the policy's std in BCF's product at deployment instead of the checkpoint's (mixture | disagreement)
 deploy_share_gate: null  # [low, high]: the prior's share gated on the policy's action-units spread at deployment
 episodes: 20

@@ -71,13 +71,15 @@ def actor_and_sac_loss(
 
 
 def fusion_options(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """``BCFPolicy``'s ``fusion``, ``policy_spread``, ``share_reduce`` and ``share_gate`` from ``cfg``; files
-    written before the options existed fused the paper's way (product, mixture std, a share per dimension, no gate)."""
+    """``BCFPolicy``'s ``fusion``, ``policy_spread``, ``share_reduce``, ``share_gate`` and ``ood_gate`` from ``cfg``;
+    files written before the options existed fused the paper's way (product, mixture std, a share per dimension,
+    no gate)."""
     return {
         "fusion": cfg.get("fusion", "product"),
         "policy_spread": cfg.get("policy_spread", "mixture"),
         "share_reduce": cfg.get("share_reduce", "none"),
         "share_gate": cfg.get("share_gate"),  # BCFPolicy reads [low, high] (check_share_gate)
+        "ood_gate": cfg.get("ood_gate"),
     }
 
 

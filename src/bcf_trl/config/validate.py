@@ -162,6 +162,39 @@ def validate_evaluation(cfg: Mapping[str, Any]) -> None:
     check_share_gate(cfg.get("deploy_share_gate"), "deploy_share_gate")
 
 
+def validate_deployment(block: Any) -> None:
+    """The ``deployment`` block of a training configuration (None: absent, as in files written before it)."""
+    if block is None:
+        return
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"deployment: expected a mapping, got {block!r}")
+    reduce = block.get("share_reduce")
+    if reduce is not None and reduce not in SHARE_REDUCTIONS:
+        raise ConfigError(f"deployment.share_reduce: expected null or one of {list(SHARE_REDUCTIONS)}, got {reduce!r}")
+    quantiles = check_share_gate(block.get("ood_gate"), "deployment.ood_gate")
+    if quantiles is not None:
+        if quantiles[1] > 1.0:
+            raise ConfigError(f"deployment.ood_gate: quantiles must satisfy 0 <= q_low < q_high <= 1, got {list(quantiles)}")
+        for field, low in (("calibration_episodes", 1), ("calibration_seed", 0)):
+            value = block.get(field)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(f"deployment.{field}: expected an integer >= {low}, got {value!r}")
+
+
+def deployed_config(cfg: Mapping[str, Any], deployment: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``cfg`` as its BCF deploys: ``share_reduce`` and ``ood_gate`` from the deployment that training resolved
+    (``bcf_trl.trainers.calibration.calibrate_deployment``, kept in the checkpoint), and its record under
+    ``deployment.resolved``; None (no deployment, or a file written before there was one): ``cfg`` as it is."""
+    if not deployment:
+        return dict(cfg)
+    out = dict(cfg)
+    for key in ("share_reduce", "ood_gate"):
+        if deployment.get(key) is not None:
+            out[key] = deployment[key]
+    out["deployment"] = {**(cfg.get("deployment") or {}), "resolved": dict(deployment)}
+    return out
+
+
 def with_deploy_fusion(
     cfg: Mapping[str, Any], rule: str | None, spread: str | None = None, reduce: str | None = None, gate: Any = None
 ) -> dict[str, Any]:
@@ -222,6 +255,12 @@ def validate_task(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(
             f"share_gate: gates a spread in action units; policy_spread must be one of {list(ACTION_SPREADS)}, "
             f"got {cfg.get('policy_spread', 'mixture')!r}"
+        )
+    check_share_gate(cfg.get("ood_gate"), "ood_gate")
+    validate_deployment(cfg.get("deployment"))
+    if check_share_gate(cfg.get("share_gate")) is not None and cfg.get("share_reduce") in ("pooled", "task"):
+        raise ConfigError(
+            f"share_reduce: {cfg['share_reduce']!r} reads the experts' variances, which a share_gate replaces; use none or max"
         )
     _integer(cfg, "members", 1)
     for field in ("network.actor_hidden", "network.critic_hidden"):

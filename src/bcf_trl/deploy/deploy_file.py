@@ -26,7 +26,7 @@ from typing import Any
 from bcf_trl.algorithms import get_algorithm
 from bcf_trl.algorithms.agent import Agent, make_agent
 from bcf_trl.config.task_env import make_task_env
-from bcf_trl.config.validate import validate_task
+from bcf_trl.config.validate import deployed_config, validate_task
 from bcf_trl.core.checkpoint import DEPLOY_FORMAT, DEPLOY_VERSION, is_deploy_file, load_agent_weights, load_checkpoint, save_checkpoint
 from bcf_trl.core.exceptions import CheckpointError, ConfigError
 
@@ -52,7 +52,8 @@ def deploy_state(checkpoint: str | Path, trusted: bool = False) -> dict[str, Any
     state = load_checkpoint(checkpoint, trusted=trusted)
     if is_deploy_file(state):
         raise CheckpointError(f"checkpoint: {str(checkpoint)!r} is already a deploy file; export reads a training checkpoint.pt")
-    cfg = state["config"]
+    # The deploy file fuses as the run deploys (the deployment training resolved), not as it explored.
+    cfg = deployed_config(state["config"], state.get("deployment"))
     validate_task(cfg)
     # One world, never stepped: the agent's shapes and the prior's constants come from it.
     agent = make_agent(cfg, make_task_env(cfg, 1))

@@ -34,8 +34,14 @@ FUSION_RULES = ("product", "blend")
 POLICY_SPREADS = ("mixture", "disagreement", "action_disagreement", "action_mixture")
 # The spreads whose share is computed in action units (against the prior's action-space std).
 ACTION_SPREADS = ("action_disagreement", "action_mixture")
-# Whether each action dimension keeps its own prior share (none) or one share rules the whole action.
-SHARE_REDUCTIONS = ("none", "max", "mean")
+# Whether each action dimension keeps its own prior share (none) or one share rules the whole action: the
+# largest dimension's (max), their average (mean), or the share of the two experts' total variances, summed over
+# the dimensions (pooled): the product of the two isotropic Gaussians with each expert's average variance, so
+# a dimension counts by how unsure the policy is there, not by how far its own share has saturated; or the same
+# sums weighted by how far each dimension moves the task (task): on a reacher w_j = ||J_p[:, j]||^2 (times the joint's
+# velocity scale squared), so the shares are those of the two experts' end-effector velocity variances,
+# tr(J Sigma J^T), and a joint that barely moves the flange (the wrist's roll) cannot hand the arm to the prior.
+SHARE_REDUCTIONS = ("none", "max", "mean", "pooled", "task")
 # share_gate: instead of the product's sigma^2 / (sigma^2 + sigma_d^2), a piecewise-linear gate on the policy's
 # action-units spread: the policy acts alone below `low`, the prior alone above `high` (CHEQ's map, Cramer et al.
 # 2024, on the actor's spread); `low` and `high` are read off the spread's quantiles on the training
@@ -179,6 +185,41 @@ def action_variance(ensemble_loc: torch.Tensor, ensemble_scale: torch.Tensor, sp
     if spread == "action_mixture":
         variance = variance + member_stds.square().mean(-2)
     return variance
+
+
+def reduce_share(
+    share: torch.Tensor,
+    policy_var: torch.Tensor,
+    prior_var: torch.Tensor,
+    reduce: str,
+    task_weight: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """One prior share for the whole action (last dimension), broadcast back to ``share``'s shape.
+
+    Args:
+        share: ``[..., d]`` the per-dimension shares ``policy_var / (policy_var + prior_var)``.
+        policy_var, prior_var: ``[..., d]`` the two experts' variances the shares were read from.
+        reduce: ``max`` or ``mean`` of ``share``; ``pooled``: ``sum(policy_var) / sum(policy_var + prior_var)``;
+            ``task``: the same sums weighted by ``task_weight``.
+        task_weight: ``[..., d]`` non-negative weights, how far each dimension moves the task (``task`` only).
+    """
+    if reduce == "max":
+        whole = share.amax(-1, keepdim=True)
+    elif reduce == "mean":
+        whole = share.mean(-1, keepdim=True)
+    elif reduce == "pooled":
+        whole = policy_var.sum(-1, keepdim=True) / (policy_var + prior_var).sum(-1, keepdim=True)
+    elif reduce == "task":
+        if task_weight is None:
+            raise ValueError("reduce: 'task' needs task_weight")
+        weight = task_weight.to(policy_var.dtype)
+        total = (weight * (policy_var + prior_var)).sum(-1, keepdim=True)
+        # A configuration where no joint moves the task (a singular arm) leaves the share to the plain sums.
+        pooled = policy_var.sum(-1, keepdim=True) / (policy_var + prior_var).sum(-1, keepdim=True)
+        whole = torch.where(total > 0, (weight * policy_var).sum(-1, keepdim=True) / total.clamp_min(1e-30), pooled)
+    else:
+        raise ValueError(f"reduce: expected one of {SHARE_REDUCTIONS[1:]}, got {reduce!r}")
+    return whole.expand_as(share)
 
 
 def gate_share(spread: torch.Tensor, low: float, high: float) -> torch.Tensor:

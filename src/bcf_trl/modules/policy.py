@@ -49,8 +49,9 @@ from bcf_trl.modules.fusion import (
     blend_actions,
     check_share_gate,
     gate_share,
+    reduce_share,
 )
-from bcf_trl.priors.base import ControlPrior, PriorGaussian
+from bcf_trl.priors.base import TASK_WEIGHT, ControlPrior, PriorGaussian
 from bcf_trl.priors.validity import INVALID
 
 DEPLOY_MODES = ("bcf", "policy", "prior")
@@ -153,14 +154,20 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             disagreement's); the fused mean is then ``mu_policy + share * (mu_prior - mu_policy)`` in the
             pre-squash space.
         share_reduce: ``none`` (each action dimension its own prior share, the paper's product) or one
-            share for the whole action, the ``max`` or the ``mean`` of the dimensions' shares
-            (:data:`bcf_trl.fusion.SHARE_REDUCTIONS`); the fused mean is then
+            share for the whole action, the ``max`` or the ``mean`` of the dimensions' shares, or
+            (``pooled``) ``sum(var_policy) / sum(var_policy + var_prior)`` over the dimensions, or (``task``) the
+            same sums weighted by the controller's ``task_weight`` (the end-effector velocity's variances)
+            (:data:`bcf_trl.fusion.SHARE_REDUCTIONS`, :func:`bcf_trl.fusion.reduce_share`); the fused mean is then
             ``mu_policy + share * (mu_prior - mu_policy)`` in the pre-squash space.
         share_gate: ``None`` (the product's share, ``sigma^2 / (sigma^2 + sigma_prior^2)``) or ``(low, high)``:
             the prior's share is a piecewise-linear gate on the policy's action-units spread (one of
             :data:`bcf_trl.fusion.ACTION_SPREADS`), 0 at or below ``low``, 1 at or above ``high``
             (:func:`bcf_trl.fusion.gate_share`; thresholds from ``recipes/calibrate_gate.py``). Applied before
             ``share_reduce``.
+        ood_gate: ``None`` or ``(low, high)``: a floor on the prior's share, the same piecewise-linear gate on
+            the largest action dimension's ``action_disagreement`` (a detector of states unlike those the policy
+            learned on, its thresholds quantiles of that spread on the training distribution:
+            ``recipes/calibrate_gate.py --as-ood-gate``); the share is ``max(share, gate)``, after ``share_reduce``.
 
     Writes ``action`` (always finite, in [-1, 1]), ``loc``/``scale`` (the
     pre-squash Gaussian acted on), ``prior_share`` (the prior's fraction of
@@ -178,6 +185,7 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
         policy_spread: str = "mixture",
         share_reduce: str = "none",
         share_gate: Sequence[float] | None = None,
+        ood_gate: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
         if fusion not in FUSION_RULES:
@@ -185,9 +193,6 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
         if policy_spread not in POLICY_SPREADS:
             raise ConfigError(f"policy_spread: expected one of {POLICY_SPREADS}, got {policy_spread!r}")
         self.policy_spread = policy_spread
-        if share_reduce not in SHARE_REDUCTIONS:
-            raise ConfigError(f"share_reduce: expected one of {SHARE_REDUCTIONS}, got {share_reduce!r}")
-        self.share_reduce = share_reduce
         self.share_gate = check_share_gate(share_gate)
         if self.share_gate is not None and policy_spread not in ACTION_SPREADS:
             raise ConfigError(
@@ -195,6 +200,7 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             )
         self.ensemble_actor = ensemble_actor
         self.prior = prior
+        self.set_deployment(share_reduce, ood_gate)
         self.fusion = FusionModule()
         self.fusion_rule = fusion
         self.mode = mode
@@ -210,6 +216,20 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             "safe_stop",
             "action",
         ]
+
+    def set_deployment(self, share_reduce: str, ood_gate: Sequence[float] | None) -> None:
+        """Sets ``share_reduce`` and ``ood_gate`` (see the class docstring), checked as the constructor checks them."""
+        if share_reduce not in SHARE_REDUCTIONS:
+            raise ConfigError(f"share_reduce: expected one of {SHARE_REDUCTIONS}, got {share_reduce!r}")
+        if self.share_gate is not None and share_reduce in ("pooled", "task"):
+            raise ConfigError(f"share_reduce: {share_reduce!r} reads the experts' variances, which a share_gate replaces; use none or max")
+        if share_reduce == "task" and not getattr(self.prior.controller, "reports_task_weight", False):
+            raise ConfigError(
+                f"share_reduce: 'task' needs a controller that reports how far each action moves the task "
+                f"({TASK_WEIGHT!r}, as the reacher's do); {type(self.prior.controller).__name__} does not"
+            )
+        self.share_reduce = share_reduce
+        self.ood_gate = check_share_gate(ood_gate, "ood_gate")
 
     def gaussians(
         self,
@@ -248,20 +268,28 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             if self.policy_spread == "disagreement":
                 spread = ensemble.ensemble_loc.std(-2, unbiased=False).clamp_min(MIN_DISAGREEMENT)
             loc, scale, share = self.fusion.fuse(ensemble.policy_loc, spread, prior.presquash_loc, prior.presquash_scale)
+            policy_var, prior_var = spread.square(), prior.presquash_scale.square()
             if self.policy_spread in ACTION_SPREADS:
                 # Both spreads in action units: where the members' mean actions agree (saturated members
                 # included), the policy is sure, whatever their pre-squash stds.
                 policy_var = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, self.policy_spread)
+                prior_var = prior.scale.square().to(policy_var.dtype)
                 if self.share_gate is None:
-                    share = (policy_var / (policy_var + prior.scale.square())).to(loc.dtype)
+                    share = (policy_var / (policy_var + prior_var)).to(loc.dtype)
                 else:
                     share = gate_share(policy_var.sqrt(), *self.share_gate).to(loc.dtype)
             if self.share_reduce != "none":
                 # One share for the whole action: a command whose joints come from two controllers in
                 # different proportions is a third controller that neither expert vouches for.
-                whole = share.amax(-1, keepdim=True) if self.share_reduce == "max" else share.mean(-1, keepdim=True)
-                share = whole.expand_as(share)
-            if self.policy_spread in ACTION_SPREADS or self.share_reduce != "none":
+                task_weight = prior.info.get(TASK_WEIGHT) if self.share_reduce == "task" else None
+                share = reduce_share(share, policy_var, prior_var, self.share_reduce, task_weight).to(loc.dtype)
+            if self.ood_gate is not None:
+                # Wherever the members disagree about the executed action more than they did on the training
+                # distribution, the prior's share rises to 1 whatever the product says.
+                disagreement = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, "action_disagreement")
+                floor = gate_share(disagreement.amax(-1, keepdim=True).sqrt(), *self.ood_gate).to(loc.dtype)
+                share = torch.maximum(share, floor)
+            if self.policy_spread in ACTION_SPREADS or self.share_reduce != "none" or self.ood_gate is not None:
                 # The share is no longer the product's own: the fused mean moves from the policy's
                 # toward the prior's by it (the product's mean, had the share been left alone).
                 loc = ensemble.policy_loc + share * (prior.presquash_loc - ensemble.policy_loc)

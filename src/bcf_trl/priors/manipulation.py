@@ -26,6 +26,7 @@ from bcf_trl.core.exceptions import ConfigError
 from bcf_trl.envs.panda import kinematics as kin
 from bcf_trl.envs.panda.model import EE_SITE, JOINT_NAMES, build_panda_model
 from bcf_trl.envs.panda.physics import PandaKinematics
+from bcf_trl.priors.base import TASK_WEIGHT
 
 QPOS_KEY: NestedKey = ("sensors", "qpos")
 GOAL_KEY: NestedKey = ("sensors", "goal_pos")
@@ -168,6 +169,35 @@ class _ReachController:
         q = qpos.detach().to("cpu", torch.float64).reshape(-1, kin.NUM_JOINTS).numpy()
         g = goal.detach().to("cpu", torch.float64).reshape(-1, 3).numpy()
         return q, g, batch
+
+    # The controller reports ``task_weight`` (see :meth:`task_weights`), which BCF's ``share_reduce=task`` reads.
+    reports_task_weight: bool = True
+
+    def task_weights(self, q: np.ndarray) -> np.ndarray:
+        """How far each action dimension moves the end effector: ``||J_p[:, j]||^2 * velocity_scale_j^2``.
+
+        The flange's velocity is ``J_p diag(velocity_scale) a``, so with independent per-joint noise of
+        variance ``v_j`` on the action its variance (the trace of ``J Sigma J^T``) is ``sum_j w_j v_j``.
+
+        Args:
+            q: [B, 7] joint positions.
+
+        Returns:
+            [B, 7] the weights (m^2/s^2 per unit of action variance).
+        """
+        if not hasattr(self, "_weight_kinematics"):
+            self._weight_kinematics = PandaKinematics(build_panda_model())
+        q = np.where(np.isfinite(q), q, 0.0)  # a broken sensor's weights are never read (the prior is invalid there)
+        configurations, group = np.unique(q, axis=0, return_inverse=True)  # Monte-Carlo copies share a q
+        weights = np.zeros((len(configurations), kin.NUM_JOINTS))
+        for index, configuration in enumerate(configurations):
+            self._weight_kinematics.set_configuration(configuration)
+            weights[index] = np.square(self._weight_kinematics.jacobian()[:3]).sum(0)
+        return weights[group.reshape(-1)] * np.square(self.velocity_scale)
+
+    def _task_weight_tensor(self, q: np.ndarray, batch: torch.Size, like: torch.Tensor) -> torch.Tensor:
+        weights = self.task_weights(q)
+        return torch.as_tensor(weights, dtype=torch.float32, device=like.device).reshape(*batch, kin.NUM_JOINTS)
 
     def _to_action(self, qdot: np.ndarray, batch: torch.Size, like: torch.Tensor) -> torch.Tensor:
         action = qdot / self.velocity_scale
@@ -325,7 +355,8 @@ class RRMCController(_ReachController):
         qdot, no_solution = self.joint_velocities(q, goal)
         like = sensors.get(QPOS_KEY)
         flags = torch.as_tensor(no_solution, device=like.device).reshape(batch)
-        return self._to_action(qdot, batch, like), {"no_solution": flags}
+        info = {"no_solution": flags, TASK_WEIGHT: self._task_weight_tensor(q, batch, like)}
+        return self._to_action(qdot, batch, like), info
 
 
 class ManipulabilityController(_ReachController):
@@ -431,9 +462,10 @@ class ManipulabilityController(_ReachController):
         ratio = np.max(np.abs(qdot) / self.velocity_scale, axis=-1, keepdims=True)
         return qdot / np.maximum(ratio, 1.0)
 
-    def __call__(self, sensors: TensorDictBase) -> torch.Tensor:
+    def __call__(self, sensors: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         q, goal, batch = self._read(sensors)
-        return self._to_action(self.joint_velocity(q, goal), batch, sensors.get(QPOS_KEY))
+        like = sensors.get(QPOS_KEY)
+        return self._to_action(self.joint_velocity(q, goal), batch, like), {TASK_WEIGHT: self._task_weight_tensor(q, batch, like)}
 
 
 CONTROLLERS = {"rrmc": RRMCController, "mmc": ManipulabilityController}

@@ -22,6 +22,7 @@ from bcf_trl.algorithms import get_algorithm
 from bcf_trl.algorithms.agent import make_agent
 from bcf_trl.config.task_env import make_task_env
 from bcf_trl.config.validate import (
+    deployed_config,
     resolve_threads,
     trust_checkpoint,
     validate_evaluation,
@@ -134,7 +135,8 @@ def _eval_config(cfg: Mapping[str, Any], overrides: Sequence[str]) -> tuple[dict
     # deployment's own sigma_d) change: a default that moved since training must not change the test.
     env = evaluation_env(state["config"]["env"], cfg["env"], named_env_options(overrides))
     warn_on_action_scale_change(state["config"]["env"], env)
-    agent_cfg = with_deploy_sigma_d({**state["config"], "env": env}, cfg.get("deploy_sigma_d"))
+    trained = deployed_config(state["config"], state.get("deployment"))  # a checkpoint deploys as its deploy file
+    agent_cfg = with_deploy_sigma_d({**trained, "env": env}, cfg.get("deploy_sigma_d"))
     agent_cfg = with_deploy_fusion(
         agent_cfg, cfg.get("deploy_fusion"), cfg.get("deploy_policy_spread"), cfg.get("deploy_share_reduce"),
         cfg.get("deploy_share_gate"),

@@ -60,6 +60,7 @@ from bcf_trl.objectives.losses import EnsembleSACLoss
 from bcf_trl.objectives.returns import n_step_transitions
 from bcf_trl.objectives.schedules import StepSchedule
 from bcf_trl.objectives.update import UpdateStep
+from bcf_trl.trainers.calibration import calibrate_deployment
 from bcf_trl.trainers.diagnostics import critic_diagnostics
 from bcf_trl.trainers.evaluation import evaluate_modes, format_table
 from bcf_trl.trainers.metrics_log import MetricsCSV
@@ -290,6 +291,8 @@ class Trainer:
                 "agent": self.agent.state_dict(),
                 "buffer": buffer_checkpoint(self.buffer),
                 "rng": rng_states(self.device),
+                # How the finished run deploys (finish()); a resumed run resolves it again when it finishes.
+                **({"deployment": self.deployment} if getattr(self, "deployment", None) is not None else {}),
             },
         )
         self.last_checkpoint_frames = self.frames
@@ -475,9 +478,19 @@ class Trainer:
         return self.finish(interrupted=self._stop_requested)
 
     def finish(self, interrupted: bool = False) -> dict[str, Any]:
-        """Final evaluation, eval.json and the learning curve."""
+        """Final evaluation, eval.json and the learning curve; a finished BCF run then resolves its deployment
+        (``deployment``: :func:`bcf_trl.trainers.calibration.calibrate_deployment`), keeps it in the checkpoint
+        and scores the controller as it deploys in eval.json (metrics.csv's rows stay the trained fusion's)."""
         if getattr(self, "_last_eval", (None,))[0] != self.frames:
             self._evaluate_and_log()
+        deployment = None if interrupted else calibrate_deployment(self.cfg, self.agent.policy)
+        if deployment is not None:
+            policy = self.agent.policy
+            policy.set_deployment(deployment["share_reduce"] or policy.share_reduce, deployment["ood_gate"] or policy.ood_gate)
+            self.deployment = deployment
+            self._checkpoint()
+            summaries, rollouts = self.evaluate(keep_rollouts=self.cfg.get("plot", True))
+            self._last_eval = (self.frames, summaries, rollouts)
         _, summaries, rollouts = self._last_eval
         result = {
             "env": self.cfg["env"]["name"],
@@ -491,6 +504,8 @@ class Trainer:
             "interrupted": interrupted,
             "modes": summaries,
         }
+        if deployment is not None:
+            result["deployment"] = deployment
         (self.run_dir / "eval.json").write_text(json.dumps(result, indent=2))
         plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png", title=f"{self.cfg['algo']['name']} on {self.cfg['env']['name']}")
         if rollouts:

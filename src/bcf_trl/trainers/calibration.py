@@ -1,4 +1,6 @@
-"""Calibrating BCF's share gate on the training distribution: "unsure" as "less sure than where it learned".
+"""Calibrating BCF's share gate on the training distribution: "unsure" as "less sure than where it learned";
+and the deployment a BCF run's configuration asks for (``deployment``: one share, an out-of-distribution floor),
+resolved at the end of training (:func:`calibrate_deployment`).
 
 The product's share ``sigma^2 / (sigma^2 + sigma_d^2)`` reads the policy's spread against a fixed floor, and on
 both tasks the members' spread where the policy fails is only about twice the spread where it succeeds
@@ -18,8 +20,11 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from bcf_trl.config.task_env import make_task_env
 from bcf_trl.core.exceptions import ConfigError
 from bcf_trl.modules.fusion import SHARE_REDUCTIONS, action_variance, check_share_gate
+from bcf_trl.modules.policy import BCFPolicy
+from bcf_trl.trainers.evaluation import rollout_mode
 
 
 def action_spread(ensemble_loc: torch.Tensor, ensemble_scale: torch.Tensor, spread: str) -> torch.Tensor:
@@ -90,4 +95,50 @@ def gated_config(cfg: Mapping[str, Any], gate: Sequence[float], spread: str, sha
     return {**cfg, "fusion": "blend", "policy_spread": spread, "share_reduce": share_reduce, "share_gate": list(checked)}
 
 
-__all__ = ["action_spread", "calibrate_gate", "episode_states", "gate_statistic", "gated_config"]
+def ood_gated_config(cfg: Mapping[str, Any], gate: Sequence[float]) -> dict[str, Any]:
+    """``cfg`` with the gate as a floor on the share (``ood_gate``), the file's own fusion otherwise."""
+    checked = check_share_gate(gate, "ood_gate")
+    if checked is None:
+        raise ConfigError("ood_gate: ood_gated_config needs [low, high], got None")
+    return {**cfg, "ood_gate": list(checked)}
+
+
+def calibrate_deployment(cfg: Mapping[str, Any], policy: BCFPolicy) -> dict[str, Any] | None:
+    """How a trained BCF deploys, from its configuration's ``deployment`` block (None: as it trained).
+
+    ``deployment.share_reduce`` (not null) replaces the training's ``share_reduce``; ``deployment.ood_gate``
+    (``[q_low, q_high]``, not null) becomes the policy's ``ood_gate``: the two quantiles of the largest
+    dimension's action disagreement on BCF's deterministic rollouts of ``calibration_episodes`` episodes of the
+    training distribution, seeded ``calibration_seed`` (as ``recipes/calibrate_gate.py --as-ood-gate`` reads a
+    deploy file). Other algorithms deploy as they trained.
+
+    Returns:
+        ``share_reduce`` and ``ood_gate`` (each None where the block leaves it), and the calibration's record.
+    """
+    request = cfg.get("deployment") or {}
+    reduce, quantiles = request.get("share_reduce"), request.get("ood_gate")
+    if cfg["algo"]["name"] != "bcf" or (reduce is None and quantiles is None):
+        return None
+    resolved: dict[str, Any] = {"share_reduce": reduce, "ood_gate": None}
+    if quantiles is not None:
+        episodes, seed = int(request["calibration_episodes"]), int(request["calibration_seed"])
+        env = make_task_env(cfg, episodes)
+        try:
+            rollout = rollout_mode(env, policy, "bcf", seed)
+        finally:
+            env.close()
+        calibration = calibrate_gate(rollout.cpu(), "action_disagreement", "max", quantiles)
+        resolved["ood_gate"] = calibration.pop("share_gate")
+        resolved["calibration"] = {"episodes": episodes, "seed": seed, **calibration}
+    return resolved
+
+
+__all__ = [
+    "action_spread",
+    "calibrate_deployment",
+    "calibrate_gate",
+    "episode_states",
+    "gate_statistic",
+    "gated_config",
+    "ood_gated_config",
+]
