@@ -189,9 +189,11 @@ def test_task_share_is_refused_for_a_controller_without_task_weights():
 
 @pytest.mark.parametrize("gate", [(0.01, 0.02), (0.2, 0.4), (5.0, 6.0)])
 @pytest.mark.parametrize("reduce", ["none", "pooled"])
-def test_ood_gate_floors_the_share_at_the_gate_of_the_largest_action_disagreement(gate, reduce):
+@pytest.mark.parametrize("fusion", ["product", "blend"])
+def test_ood_gate_floors_the_share_at_the_gate_of_the_largest_action_disagreement(gate, reduce, fusion):
     # The floor from its definition: a piecewise-linear gate on the largest dimension's std over members of
-    # E[tanh(u_m)] (float64 Monte Carlo), and the product's fused mean u + s (p - u) with s = max(share, floor).
+    # E[tanh(u_m)] (float64 Monte Carlo), and the product's fused mean u + s (p - u) (the blend's
+    # s * a_prior + (1 - s) * tanh(u)) with s = max(share, floor).
     share, _, _ = reference("mixture", reduce)
     mu = np.array(LOCS, dtype=np.float64)
     means, _ = member_action_moments(mu, np.array(SCALES, dtype=np.float64))
@@ -199,10 +201,13 @@ def test_ood_gate_floors_the_share_at_the_gate_of_the_largest_action_disagreemen
     floor = np.clip((disagreement - gate[0]) / (gate[1] - gate[0]), 0.0, 1.0)
     share = np.maximum(share, floor)
     mean = mu.mean(0)
-    expected = np.tanh(mean + share * (np.arctanh(PRIOR) - mean))
+    if fusion == "product":
+        expected = np.tanh(mean + share * (np.arctanh(PRIOR) - mean))
+    else:
+        expected = share * PRIOR + (1 - share) * np.tanh(mean)
     actor = EnsembleActor(FixedHead(LOCS, SCALES), len(LOCS))
     prior = ControlPrior(ConstantController(), sigma_d=SIGMA_D, sigma_model=0.0, num_samples=4, space="atanh_mean")
-    policy = BCFPolicy(actor, prior, share_reduce=reduce, ood_gate=gate)
+    policy = BCFPolicy(actor, prior, fusion=fusion, share_reduce=reduce, ood_gate=gate)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = policy(observation())
     assert torch.allclose(td["prior_share"].double(), torch.as_tensor(share).expand(4, 2), atol=2e-4)

@@ -104,7 +104,7 @@ def largest_action_disagreement(loc: np.ndarray, scale: np.ndarray) -> np.ndarra
 
 
 def test_a_finished_panda_run_deploys_with_the_calibrated_floor_and_one_share(panda_run, nav_run, tmp_path):
-    # deployment_env/panda.yaml: one pooled share and an ood_gate whose thresholds are the 0.9 / 0.99 quantiles
+    # deployment_env/panda.yaml: the blend, one pooled share and an ood_gate whose thresholds are the 0.9 / 0.99 quantiles
     # of the largest joint's action disagreement on BCF's rollouts of 20 training-distribution episodes, seed 1000.
     from bcf_trl.algorithms.agent import make_agent
     from bcf_trl.config.task_env import make_task_env
@@ -112,11 +112,12 @@ def test_a_finished_panda_run_deploys_with_the_calibrated_floor_and_one_share(pa
 
     state = read_file(panda_run / "checkpoint.pt")
     resolved = state["deployment"]
-    assert resolved["share_reduce"] == "pooled" and resolved["calibration"]["quantiles"] == [0.9, 0.99]
+    assert (resolved["fusion"], resolved["share_reduce"]) == ("blend", "pooled")
+    assert resolved["calibration"]["quantiles"] == [0.9, 0.99]
     assert json.loads((panda_run / "eval.json").read_text())["deployment"] == resolved
     assert "deployment" not in read_file(nav_run / "checkpoint.pt")  # nav deploys as it trains
     cfg = state["config"]  # the trained fusion: the calibration rolls BCF out as it explored
-    assert cfg["share_reduce"] == "none" and cfg.get("ood_gate") is None
+    assert (cfg["fusion"], cfg["share_reduce"], cfg.get("ood_gate")) == ("product", "none", None)
     agent = make_agent(cfg, make_task_env(cfg, 1))
     agent.load_state_dict(state["agent"])
     rollout = rollout_mode(make_task_env(cfg, 20), agent.policy, "bcf", 1000)
@@ -125,12 +126,12 @@ def test_a_finished_panda_run_deploys_with_the_calibrated_floor_and_one_share(pa
     last = np.where(done.any(1), done.argmax(1), steps - 1)
     inside = np.arange(steps)[None, :] <= last[:, None]  # each world's first episode
     values = largest_action_disagreement(rollout["ensemble_loc"].double().numpy(), rollout["ensemble_scale"].double().numpy())[inside]
-    np.testing.assert_allclose(resolved["ood_gate"], np.quantile(values, [0.9, 0.99]), rtol=1e-6)
+    np.testing.assert_allclose(resolved["ood_gate"], np.quantile(values, [0.9, 0.99]), rtol=1e-4)  # float32 rollouts
     # The deploy file fuses as the run deploys, and so does an evaluation of the checkpoint itself.
     out = tmp_path / "policy.pt"
     run(REPO / "recipes" / "export.py", f"checkpoint={panda_run / 'checkpoint.pt'}", f"out={out}")
     deployed = read_file(out)["config"]
-    assert deployed["share_reduce"] == "pooled" and deployed["ood_gate"] == resolved["ood_gate"]
+    assert (deployed["fusion"], deployed["share_reduce"], deployed["ood_gate"]) == ("blend", "pooled", resolved["ood_gate"])
     # calibrate_gate.py --default-deployment, on the same weights written before there was a deployment,
     # resolves the same thresholds through the recipe's path.
     bare = tmp_path / "bare.pt"

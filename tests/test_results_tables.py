@@ -1,4 +1,5 @@
-"""The tables of docs/RESULTS.md and the README against the committed files they summarise.
+"""The tables of docs/RESULTS.md and the README (and of the confidence study, which RESULTS summarises) against the
+committed files they summarise.
 
 Every checked number is recomputed here from the files the table's command wrote: a deployment cell's ``eval.json``
 (one per deploy file, set and seed, written by ``recipes/evaluate.py`` through ``recipes/deploy_table.py``), a
@@ -21,6 +22,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = (REPO / "docs" / "RESULTS.md").read_text()
 README = (REPO / "README.md").read_text()
+CONFIDENCE_STUDY = (REPO / "docs" / "studies" / "confidence.md").read_text()
 SEEDS = (0, 1, 2)
 NUMBER = re.compile(r"-?\d+\.\d+|-?\d+")
 
@@ -150,7 +152,7 @@ def test_readme_navigation_table_is_the_committed_cells():
 
 PANDA = REPO / "results" / "panda" / "deployment"
 PANDA_NAMES = {"RRMC (prior)": ("prior", "prior"), "MMC (reference)": ("prior_mmc", "prior"),
-               "policy alone": ("bcf", "policy"), "BCF": ("bcf", "bcf")}
+               "policy alone": ("bcf", "policy"), "BCF": ("bcf", "bcf"), "BCF, the deployment default": ("bcf_default", "bcf")}
 
 
 @pytest.mark.parametrize("marker", ["Table 1, the paper's reacher table on our regions:",
@@ -184,6 +186,7 @@ LONG = REPO / "results" / "panda" / "budget_110k"
 LONG_NAMES = {"BCF": ("deployment_baselines", "bcf_bc0", "bcf"),
               "BCF's policy alone": ("deployment_baselines", "bcf_bc0", "policy"),
               "BCF at `deploy_sigma_d=0.2`": ("deployment_sigma_d_0.2_3seeds", "bcf_bc0", "bcf"),
+              "BCF, the deployment default": ("deployment_default", "bcf_bc0", "bcf"),
               "residual RL": ("deployment_baselines", "residual", "policy"),
               "SAC": ("deployment_baselines", "sac", "policy")}
 
@@ -235,7 +238,10 @@ NAV_SCREENS = {"product (today)": "product_mixture_none", "blend, one share (max
                "blend, action disagreement, per dimension": "blend_action_disagreement_none",
                "blend, action disagreement, max": "blend_action_disagreement_max",
                "blend, action disagreement, max, σ_d 0.1": "blend_action_disagreement_max_sigma_d_0.1",
-               "blend, action-space mixture, max": "blend_action_mixture_max"}
+               "blend, action-space mixture, max": "blend_action_mixture_max",
+               "product, one share (pooled)": "product_mixture_pooled",
+               "product, floor q90/q99": "ood_q90_q99_product_mixture_none",
+               "blend, action disagreement, per dimension, floor q90/q99": "ood_q90_q99_blend_action_disagreement_none"}
 BUDGET_50K = REPO / "results" / "panda" / "budget_50k"
 REACHER_SCREENS = {"product (today, trained floor 0.5)": "deployment",
                    "blend, one share (max), trained floor 0.5": "deployment_blend_max",
@@ -243,11 +249,16 @@ REACHER_SCREENS = {"product (today, trained floor 0.5)": "deployment",
                    "blend, action-space mixture (`action_mixture`), max, 30 goals": "deployment_blend_action_mixture_max",
                    "product, one share (REDUCE max)": "deployment_product_max",
                    "product, one share (REDUCE mean)": "deployment_product_mean",
-                   "product, disagreement alone, one share (max)": "deployment_product_disagreement_max"}
+                   "product, disagreement alone, one share (max)": "deployment_product_disagreement_max",
+                   "product, one share (REDUCE pooled)": "deployment_product_pooled",
+                   "product, one share (REDUCE task)": "deployment_product_task",
+                   "product, pooled share, floor q90/q99": "deployment_product_pooled_ood_q90_q99",
+                   "blend, pooled share, floor q90/q99 (the reacher's default deployment)": "deployment_default"}
 
 
 def test_results_navigation_fusion_screens_are_the_committed_cells():
-    rows = table_after(RESULTS, "| BCF step | train: SPL / collisions | unseen: SPL / success / collisions |")
+    # RESULTS summarises them in a sentence; the table is the study's.
+    rows = table_after(CONFIDENCE_STUDY, "| BCF step | train: SPL / collisions | unseen: SPL / success / collisions |")
     assert len(rows) == len(NAV_SCREENS)
     for row in rows:
         folder = SCREENS / NAV_SCREENS[row[0]]

@@ -48,6 +48,7 @@ share_reduce: none         # none: a prior share per action dimension (the paper
 ood_gate: null             # null: no floor; [low, high]: the prior's share is at least the linear gate of the largest
                            # dimension's action disagreement between low and high (deployment.ood_gate calibrates them)
 deployment:                # how a trained BCF deploys (the deploy file, eval.json); exploration keeps the keys above.
+  fusion: null             #   null: the training's fusion; product | blend
   share_reduce: null       #   null: the training's share_reduce; none | max | mean | pooled | task
   ood_gate: null           #   null: no floor; [q_low, q_high]: after training, BCF's rollouts of calibration_episodes
                            #   episodes of the training distribution give the largest dimension's action disagreement's

@@ -168,6 +168,9 @@ def validate_deployment(block: Any) -> None:
         return
     if not isinstance(block, Mapping):
         raise ConfigError(f"deployment: expected a mapping, got {block!r}")
+    fusion = block.get("fusion")
+    if fusion is not None and fusion not in FUSION_RULES:
+        raise ConfigError(f"deployment.fusion: expected null or one of {list(FUSION_RULES)}, got {fusion!r}")
     reduce = block.get("share_reduce")
     if reduce is not None and reduce not in SHARE_REDUCTIONS:
         raise ConfigError(f"deployment.share_reduce: expected null or one of {list(SHARE_REDUCTIONS)}, got {reduce!r}")
@@ -182,13 +185,13 @@ def validate_deployment(block: Any) -> None:
 
 
 def deployed_config(cfg: Mapping[str, Any], deployment: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``cfg`` as its BCF deploys: ``share_reduce`` and ``ood_gate`` from the deployment that training resolved
+    """``cfg`` as its BCF deploys: ``fusion``, ``share_reduce`` and ``ood_gate`` from the deployment that training resolved
     (``bcf_trl.trainers.calibration.calibrate_deployment``, kept in the checkpoint), and its record under
     ``deployment.resolved``; None (no deployment, or a file written before there was one): ``cfg`` as it is."""
     if not deployment:
         return dict(cfg)
     out = dict(cfg)
-    for key in ("share_reduce", "ood_gate"):
+    for key in ("fusion", "share_reduce", "ood_gate"):
         if deployment.get(key) is not None:
             out[key] = deployment[key]
     out["deployment"] = {**(cfg.get("deployment") or {}), "resolved": dict(deployment)}

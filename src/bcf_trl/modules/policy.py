@@ -188,8 +188,6 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
         ood_gate: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
-        if fusion not in FUSION_RULES:
-            raise ConfigError(f"fusion: expected one of {FUSION_RULES}, got {fusion!r}")
         if policy_spread not in POLICY_SPREADS:
             raise ConfigError(f"policy_spread: expected one of {POLICY_SPREADS}, got {policy_spread!r}")
         self.policy_spread = policy_spread
@@ -200,9 +198,8 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             )
         self.ensemble_actor = ensemble_actor
         self.prior = prior
-        self.set_deployment(share_reduce, ood_gate)
+        self.set_deployment(share_reduce, ood_gate, fusion)
         self.fusion = FusionModule()
-        self.fusion_rule = fusion
         self.mode = mode
         self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
         self.out_keys = [
@@ -217,8 +214,13 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             "action",
         ]
 
-    def set_deployment(self, share_reduce: str, ood_gate: Sequence[float] | None) -> None:
-        """Sets ``share_reduce`` and ``ood_gate`` (see the class docstring), checked as the constructor checks them."""
+    def set_deployment(self, share_reduce: str, ood_gate: Sequence[float] | None, fusion: str | None = None) -> None:
+        """Sets ``share_reduce``, ``ood_gate`` and (unless None) ``fusion`` (see the class docstring), checked as the
+        constructor checks them."""
+        if fusion is not None:
+            if fusion not in FUSION_RULES:
+                raise ConfigError(f"fusion: expected one of {FUSION_RULES}, got {fusion!r}")
+            self.fusion_rule = fusion
         if share_reduce not in SHARE_REDUCTIONS:
             raise ConfigError(f"share_reduce: expected one of {SHARE_REDUCTIONS}, got {share_reduce!r}")
         if self.share_gate is not None and share_reduce in ("pooled", "task"):

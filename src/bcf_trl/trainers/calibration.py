@@ -106,20 +106,22 @@ def ood_gated_config(cfg: Mapping[str, Any], gate: Sequence[float]) -> dict[str,
 def calibrate_deployment(cfg: Mapping[str, Any], policy: BCFPolicy) -> dict[str, Any] | None:
     """How a trained BCF deploys, from its configuration's ``deployment`` block (None: as it trained).
 
-    ``deployment.share_reduce`` (not null) replaces the training's ``share_reduce``; ``deployment.ood_gate``
+    ``deployment.fusion`` and ``deployment.share_reduce`` (not null) replace the training's ``fusion`` and
+    ``share_reduce``; ``deployment.ood_gate``
     (``[q_low, q_high]``, not null) becomes the policy's ``ood_gate``: the two quantiles of the largest
     dimension's action disagreement on BCF's deterministic rollouts of ``calibration_episodes`` episodes of the
     training distribution, seeded ``calibration_seed`` (as ``recipes/calibrate_gate.py --as-ood-gate`` reads a
     deploy file). Other algorithms deploy as they trained.
 
     Returns:
-        ``share_reduce`` and ``ood_gate`` (each None where the block leaves it), and the calibration's record.
+        ``fusion``, ``share_reduce`` and ``ood_gate`` (each None where the block leaves it), and the calibration's
+        record. The calibration rolls BCF out as it trained (the floor is read from the states it learned on).
     """
     request = cfg.get("deployment") or {}
-    reduce, quantiles = request.get("share_reduce"), request.get("ood_gate")
-    if cfg["algo"]["name"] != "bcf" or (reduce is None and quantiles is None):
+    fusion, reduce, quantiles = request.get("fusion"), request.get("share_reduce"), request.get("ood_gate")
+    if cfg["algo"]["name"] != "bcf" or (fusion is None and reduce is None and quantiles is None):
         return None
-    resolved: dict[str, Any] = {"share_reduce": reduce, "ood_gate": None}
+    resolved: dict[str, Any] = {"fusion": fusion, "share_reduce": reduce, "ood_gate": None}
     if quantiles is not None:
         episodes, seed = int(request["calibration_episodes"]), int(request["calibration_seed"])
         env = make_task_env(cfg, episodes)

@@ -486,7 +486,9 @@ class Trainer:
         deployment = None if interrupted else calibrate_deployment(self.cfg, self.agent.policy)
         if deployment is not None:
             policy = self.agent.policy
-            policy.set_deployment(deployment["share_reduce"] or policy.share_reduce, deployment["ood_gate"] or policy.ood_gate)
+            policy.set_deployment(
+                deployment["share_reduce"] or policy.share_reduce, deployment["ood_gate"] or policy.ood_gate, deployment["fusion"]
+            )
             self.deployment = deployment
             self._checkpoint()
             summaries, rollouts = self.evaluate(keep_rollouts=self.cfg.get("plot", True))
