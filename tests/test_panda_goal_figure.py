@@ -53,7 +53,8 @@ def test_each_goals_numbers_are_those_of_an_ordinary_evaluation_of_that_episode(
             assert math.isclose(goal[mode]["manipulability_mean"], modes[mode]["manipulability_mean"], rel_tol=1e-5)
             assert (goal[mode]["reached_at_end"] and not goal[mode]["failed"]) == bool(modes[mode]["success_rate"])
         assert math.isclose(goal["bcf"]["prior_share_mean"], modes["bcf"]["prior_share_mean"], rel_tol=1e-4)
-        assert 0.0 < goal["bcf"]["prior_share_mean"] < 1.0 and goal["bcf"]["policy_std_mean"] > 0.0
+        # 1 is a share too: behind the robot the deployment's floor may hand the prior the whole arm.
+        assert 0.0 < goal["bcf"]["prior_share_mean"] <= 1.0 and goal["bcf"]["policy_std_mean"] > 0.0
         # The mixture's variance is the members' own variance plus their disagreement (law of total variance):
         # per joint and step, so on average the mixture's std is at least each part's.
         bcf = goal["bcf"]
