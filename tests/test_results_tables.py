@@ -513,3 +513,18 @@ def test_results_training_under_one_share_table_is_the_committed_cells():
                                   (rows[4], "unseen", ("spl", "success_rate", "collision_rate"))):
             check_slashed(row[column], cell_values(navigation, "bcf", "bcf", region), keys, f"column {column} nav {region}",
                           sep=",")
+
+
+def test_results_default_trained_again_table_is_the_committed_cells():
+    """The committed 50k files and the runs trained again from scratch, seeds 1 and 2, under the deployment default
+    (the study's table; RESULTS §5.2 quotes it)."""
+    rows = table_after(CONFIDENCE_STUDY, "| reacher 50k, seeds 1 and 2, the deployment default |")
+    assert len(rows) == 2
+    folders = (BUDGET_50K / "deployment_default", REPO / "results" / "panda" / "confidence" / "default_50k" / "deployment")
+    for row, folder in zip(rows, folders):
+        cells = {region: cell_values(folder, "bcf", "bcf", region, seeds=(1, 2)) for region in ("train", "behind", "high")}
+        success, ratio = (x.strip() for x in row[1].split(","))
+        check_mean_std(success, cells["train"], "success_rate", f"{row[0]} train success")
+        check_ratio_to_rrmc(ratio, cells["train"], "train", row[0])
+        check_slashed(row[2], cells["behind"], ("success_rate", "joint_limit_rate"), f"{row[0]} behind", sep=",")
+        check_mean_std(row[3], cells["high"], "success_rate", f"{row[0]} high success")
