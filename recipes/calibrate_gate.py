@@ -11,6 +11,14 @@ over the action by ``--share-reduce``) is read, and its two ``--quantiles`` beco
 (``fusion=blend``, the spread, the reduction, ``share_gate``), a deploy file that ``recipes/evaluate.py`` and
 ``recipes/deploy_table.py`` read like any other. The last line of stdout is the calibration as JSON (also
 written beside the file as ``gate.json``).
+
+Two other outputs: ``--as-ood-gate`` keeps the file's own fusion and writes the two quantiles of the largest
+dimension's action disagreement as its ``ood_gate``, a floor on the prior's share; ``--default-deployment`` writes the
+file as a run of today's configuration deploys it (the task's ``deployment`` block, resolved by the trainer's own
+``calibrate_deployment``), for files trained before the block existed:
+
+    python recipes/calibrate_gate.py --file results/panda/budget_50k/bcf/seed0/policy.pt --default-deployment \
+        --out runs/default_deploy/panda50k/bcf/seed0/policy.pt
 """
 
 from __future__ import annotations
