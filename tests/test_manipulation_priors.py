@@ -277,8 +277,8 @@ def test_task_weights_are_the_flanges_squared_speed_per_unit_action(env, name: s
     q = rng.uniform(Q_MIN + 0.1, Q_MAX - 0.1, size=(5, 7))
     expected = np.stack([np.square(dh_jacobian(row)[:3]).sum(0) * scale**2 for row in q])
     np.testing.assert_allclose(controller.task_weights(q), expected, rtol=1e-5, atol=1e-9)
-    _, info = split_controller_output(controller(_sensors(q, np.tile([0.45, 0.0, 0.4], (5, 1)))))
-    np.testing.assert_allclose(info["task_weight"].double().numpy(), expected, rtol=1e-5, atol=1e-7)
+    sensed = controller.task_weight(_sensors(q, np.tile([0.45, 0.0, 0.4], (5, 1))))
+    np.testing.assert_allclose(sensed.double().numpy(), expected, rtol=1e-5, atol=1e-7)
 
 
 def test_task_share_is_the_share_of_the_flange_velocitys_variance(env) -> None:

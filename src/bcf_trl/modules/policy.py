@@ -51,7 +51,7 @@ from bcf_trl.modules.fusion import (
     gate_share,
     reduce_share,
 )
-from bcf_trl.priors.base import TASK_WEIGHT, ControlPrior, PriorGaussian
+from bcf_trl.priors.base import ControlPrior, PriorGaussian
 from bcf_trl.priors.validity import INVALID
 
 DEPLOY_MODES = ("bcf", "policy", "prior")
@@ -156,7 +156,7 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
         share_reduce: ``none`` (each action dimension its own prior share, the paper's product) or one
             share for the whole action, the ``max`` or the ``mean`` of the dimensions' shares, or
             (``pooled``) ``sum(var_policy) / sum(var_policy + var_prior)`` over the dimensions, or (``task``) the
-            same sums weighted by the controller's ``task_weight`` (the end-effector velocity's variances)
+            same sums weighted by the controller's ``task_weight(sensors)`` (the end-effector velocity's variances)
             (:data:`bcf_trl.fusion.SHARE_REDUCTIONS`, :func:`bcf_trl.fusion.reduce_share`); the fused mean is then
             ``mu_policy + share * (mu_prior - mu_policy)`` in the pre-squash space.
         share_gate: ``None`` (the product's share, ``sigma^2 / (sigma^2 + sigma_prior^2)``) or ``(low, high)``:
@@ -225,10 +225,10 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             raise ConfigError(f"share_reduce: expected one of {SHARE_REDUCTIONS}, got {share_reduce!r}")
         if self.share_gate is not None and share_reduce in ("pooled", "task"):
             raise ConfigError(f"share_reduce: {share_reduce!r} reads the experts' variances, which a share_gate replaces; use none or max")
-        if share_reduce == "task" and not getattr(self.prior.controller, "reports_task_weight", False):
+        if share_reduce == "task" and not callable(getattr(self.prior.controller, "task_weight", None)):
             raise ConfigError(
-                f"share_reduce: 'task' needs a controller that reports how far each action moves the task "
-                f"({TASK_WEIGHT!r}, as the reacher's do); {type(self.prior.controller).__name__} does not"
+                f"share_reduce: 'task' needs a controller that says how far each action moves the task "
+                f"(a task_weight(sensors) method, as the reacher's have); {type(self.prior.controller).__name__} has none"
             )
         self.share_reduce = share_reduce
         self.ood_gate = check_share_gate(ood_gate, "ood_gate")
@@ -283,7 +283,7 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             if self.share_reduce != "none":
                 # One share for the whole action: a command whose joints come from two controllers in
                 # different proportions is a third controller that neither expert vouches for.
-                task_weight = prior.info.get(TASK_WEIGHT) if self.share_reduce == "task" else None
+                task_weight = self.prior.controller.task_weight(tensordict) if self.share_reduce == "task" else None
                 share = reduce_share(share, policy_var, prior_var, self.share_reduce, task_weight).to(loc.dtype)
             if self.ood_gate is not None:
                 # Wherever the members disagree about the executed action more than they did on the training

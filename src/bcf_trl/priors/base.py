@@ -48,11 +48,6 @@ class Controller(Protocol):
     def __call__(self, sensors: TensorDictBase) -> ControllerOutput: ...
 
 
-# The diagnostic a controller may report, [*batch, act]: how far each action dimension moves the task (on a
-# reacher, the flange's squared speed per unit of joint action); BCF's share_reduce=task weighs the experts'
-# variances by it. A controller that reports it says so with ``reports_task_weight = True``.
-TASK_WEIGHT = "task_weight"
-
 
 def split_controller_output(output: ControllerOutput) -> tuple[torch.Tensor, Mapping[str, torch.Tensor]]:
     """Returns (action, diagnostics) from whatever a controller returned."""

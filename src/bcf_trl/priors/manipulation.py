@@ -26,7 +26,6 @@ from bcf_trl.core.exceptions import ConfigError
 from bcf_trl.envs.panda import kinematics as kin
 from bcf_trl.envs.panda.model import EE_SITE, JOINT_NAMES, build_panda_model
 from bcf_trl.envs.panda.physics import PandaKinematics
-from bcf_trl.priors.base import TASK_WEIGHT
 
 QPOS_KEY: NestedKey = ("sensors", "qpos")
 GOAL_KEY: NestedKey = ("sensors", "goal_pos")
@@ -170,8 +169,12 @@ class _ReachController:
         g = goal.detach().to("cpu", torch.float64).reshape(-1, 3).numpy()
         return q, g, batch
 
-    # The controller reports ``task_weight`` (see :meth:`task_weights`), which BCF's ``share_reduce=task`` reads.
-    reports_task_weight: bool = True
+    def task_weight(self, sensors: TensorDictBase) -> torch.Tensor:
+        """``[*batch, 7]`` :meth:`task_weights` at the sensed joint positions: what BCF's ``share_reduce=task``
+        asks for, only then (the prior's every step does not pay for it)."""
+        q, _, batch = self._read(sensors)
+        weights = self.task_weights(q)
+        return torch.as_tensor(weights, dtype=torch.float32, device=sensors.get(QPOS_KEY).device).reshape(*batch, kin.NUM_JOINTS)
 
     def task_weights(self, q: np.ndarray) -> np.ndarray:
         """How far each action dimension moves the end effector: ``||J_p[:, j]||^2 * velocity_scale_j^2``.
@@ -194,10 +197,6 @@ class _ReachController:
             self._weight_kinematics.set_configuration(configuration)
             weights[index] = np.square(self._weight_kinematics.jacobian()[:3]).sum(0)
         return weights[group.reshape(-1)] * np.square(self.velocity_scale)
-
-    def _task_weight_tensor(self, q: np.ndarray, batch: torch.Size, like: torch.Tensor) -> torch.Tensor:
-        weights = self.task_weights(q)
-        return torch.as_tensor(weights, dtype=torch.float32, device=like.device).reshape(*batch, kin.NUM_JOINTS)
 
     def _to_action(self, qdot: np.ndarray, batch: torch.Size, like: torch.Tensor) -> torch.Tensor:
         action = qdot / self.velocity_scale
@@ -355,8 +354,7 @@ class RRMCController(_ReachController):
         qdot, no_solution = self.joint_velocities(q, goal)
         like = sensors.get(QPOS_KEY)
         flags = torch.as_tensor(no_solution, device=like.device).reshape(batch)
-        info = {"no_solution": flags, TASK_WEIGHT: self._task_weight_tensor(q, batch, like)}
-        return self._to_action(qdot, batch, like), info
+        return self._to_action(qdot, batch, like), {"no_solution": flags}
 
 
 class ManipulabilityController(_ReachController):
@@ -462,10 +460,9 @@ class ManipulabilityController(_ReachController):
         ratio = np.max(np.abs(qdot) / self.velocity_scale, axis=-1, keepdims=True)
         return qdot / np.maximum(ratio, 1.0)
 
-    def __call__(self, sensors: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def __call__(self, sensors: TensorDictBase) -> torch.Tensor:
         q, goal, batch = self._read(sensors)
-        like = sensors.get(QPOS_KEY)
-        return self._to_action(self.joint_velocity(q, goal), batch, like), {TASK_WEIGHT: self._task_weight_tensor(q, batch, like)}
+        return self._to_action(self.joint_velocity(q, goal), batch, sensors.get(QPOS_KEY))
 
 
 CONTROLLERS = {"rrmc": RRMCController, "mmc": ManipulabilityController}
