@@ -19,6 +19,11 @@ file as a run of today's configuration deploys it (the task's ``deployment`` blo
 
     python recipes/calibrate_gate.py --file results/panda/budget_50k/bcf/seed0/policy.pt --default-deployment \
         --out runs/default_deploy/panda50k/bcf/seed0/policy.pt
+
+``--deployment KEY=VALUE ...`` sets entries of that block first, e.g. a novelty detector for navigation:
+
+    python recipes/calibrate_gate.py --file results/nav/bcf/seed0/policy.pt --default-deployment \
+        --deployment 'novelty_gate=[0.9,0.99]' --out runs/gate/nav_novelty_q90_q99/bcf/seed0/policy.pt
 """
 
 from __future__ import annotations
@@ -48,6 +53,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="resolve the task's default deployment (recipes/config/deployment_env/<env>.yaml: its "
                              "share_reduce and calibrated ood_gate) as a finished training run does, for a file "
                              "trained before it existed; --episodes, --seed and --quantiles are then the config's")
+    parser.add_argument("--deployment", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="with --default-deployment: entries of the deployment block to set over the task's "
+                             "(e.g. novelty_gate=[0.9,0.99]), as hydra overrides of deployment.KEY")
     parser.add_argument("--out", type=Path, required=True, help="the gated deploy file to write")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if not deploy_file_exists(args.file):
@@ -57,6 +65,11 @@ def main(argv: list[str] | None = None) -> None:
     if args.as_ood_gate and (args.spread, args.share_reduce) != ("action_disagreement", "max"):
         fail("--as-ood-gate: the floor reads the largest dimension's action disagreement; "
              "leave --spread action_disagreement and --share-reduce max")
+    if args.deployment and not args.default_deployment:
+        fail("--deployment: sets entries of the default deployment; add --default-deployment")
+    bad = [entry for entry in args.deployment if "=" not in entry or entry.startswith("=")]
+    if bad:
+        fail(f"--deployment: expected KEY=VALUE entries, got {bad}")
     if args.out.exists() and args.out.resolve() == args.file.resolve():
         fail(f"--out: {str(args.out)!r} is the input file; write the gated file elsewhere")
 
@@ -75,7 +88,8 @@ def main(argv: list[str] | None = None) -> None:
             raise ConfigError(f"--file: {str(args.file)!r} is not a BCF run; the gate fuses BCF's ensemble with its prior")
         env_name = state["env_name"]
         if args.default_deployment:
-            write_default_deployment(state, args.file, args.out, compose_config(CONFIG_DIR, "config", [f"env={env_name}"]))
+            overrides = [f"env={env_name}", *(f"deployment.{entry}" for entry in args.deployment)]
+            write_default_deployment(state, args.file, args.out, compose_config(CONFIG_DIR, "config", overrides))
             return
         command = [f"env={env_name}", f"checkpoint={args.file}", f"episodes={args.episodes}", f"seed={args.seed}", "progress=false"]
         _, env, agent, _ = prepare_evaluation(compose_config(CONFIG_DIR, "evaluate", command), command)
@@ -102,7 +116,7 @@ def write_default_deployment(state: dict, file: Path, out: Path, task_cfg: dict)
     the trainer's own function on the file's networks and fusion, written as ``export`` writes it."""
     from bcf_trl.algorithms.agent import make_agent
     from bcf_trl.config.task_env import make_task_env
-    from bcf_trl.config.validate import deployed_config, validate_deployment
+    from bcf_trl.config.validate import deployed_config, deployment_summary, validate_deployment
     from bcf_trl.core.checkpoint import is_deploy_file
     from bcf_trl.core.exceptions import ConfigError
     from bcf_trl.deploy.deploy_file import deploy_state, write_deploy_file
@@ -122,7 +136,7 @@ def write_default_deployment(state: dict, file: Path, out: Path, task_cfg: dict)
     if resolved is None:
         raise ConfigError(f"--default-deployment: env={state['env_name']} deploys BCF as it trains; nothing to write")
     write_deploy_file({**state, "config": deployed_config(cfg, resolved)}, out)
-    record = {"file": str(file), "out": str(out), "env": state["env_name"], **resolved}
+    record = {"file": str(file), "out": str(out), "env": state["env_name"], **deployment_summary(resolved)}
     (out.parent / "gate.json").write_text(json.dumps(record, indent=2) + "\n")
     print(json.dumps(record))
 

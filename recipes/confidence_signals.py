@@ -9,8 +9,10 @@ For each file and condition set (``train`` and the sets outside the training dis
 the reacher's goals behind the robot, above the box, and beside it), the deploy modes ``bcf`` and ``policy`` are
 rolled out on the same seeded episodes, and every candidate signal is computed on every state of each world's
 first episode (``bcf_trl.modules.confidence.ensemble_signals``, the prior's share of the product's precision (today's
-signal, computed in both modes), and the gap
-between the policy's and the prior's actions; from a full checkpoint also the critics' disagreement about Q at
+signal, computed in both modes), the gap
+between the policy's and the prior's actions, and the observation's novelty (its standardised distance to the
+nearest state of BCF's rollouts of 20 calibration episodes of the training distribution, seed 1000:
+``bcf_trl.modules.novelty``, a signal that does not come from the ensemble); from a full checkpoint also the critics' disagreement about Q at
 the policy's mean action, absolute and relative to |Q|, the signal CHEQ gates on). Two questions, each as an AUROC per signal (1: the signal is
 higher on every positive state than on every negative one; 0.5: no better than chance):
 
@@ -38,6 +40,8 @@ CONFIG_DIR = Path(__file__).resolve().parent / "config"
 # and between the base and the box. Every set keeps the other coordinates of the training region.
 EXTRA_SETS = {"panda": {"side": ["env.goal_region.x=[0.0,0.3]", "env.goal_region.y=[0.4,0.6]"]}}
 MODES = ("bcf", "policy")
+# The novelty detector's reference rollouts: the deployment block's defaults (recipes/config/config.yaml).
+CALIBRATION_EPISODES, CALIBRATION_SEED = 20, 1000
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -60,6 +64,8 @@ def main(argv: list[str] | None = None) -> None:
         from bcf_trl.modules.confidence import ensemble_signals, signal_table
         from bcf_trl.reports.deployment_table import CONDITION_SETS
         from bcf_trl.reports.evaluate_cli import prepare_evaluation
+        from bcf_trl.modules.novelty import ObservationNovelty
+        from bcf_trl.trainers.calibration import calibrate_novelty
         from bcf_trl.trainers.diagnostics import member_q_values
         from bcf_trl.trainers.evaluation import rollout_mode
 
@@ -70,6 +76,13 @@ def main(argv: list[str] | None = None) -> None:
         episode_rows: dict[str, list] = {"failed": []}
         for path in args.files:
             critics = not is_deploy_file(load_checkpoint(path))  # a deploy file holds no critics
+            # The novelty detector a deployment would fit: BCF's rollouts of the training distribution, on the
+            # calibration episodes (seeds apart from the evaluation's).
+            command = [f"env={args.env}", f"checkpoint={path}", f"episodes={CALIBRATION_EPISODES}", f"seed={CALIBRATION_SEED}", "progress=false"]
+            _, env, agent, _ = prepare_evaluation(compose_config(CONFIG_DIR, "evaluate", command), command)
+            calibration = rollout_mode(env, agent.policy, "bcf", CALIBRATION_SEED)
+            env.close()
+            detector = ObservationNovelty.from_record(calibrate_novelty(calibration, [0.9, 0.99])["novelty"])
             for condition, overrides in sets.items():
                 command = [
                     f"env={args.env}", f"checkpoint={path}", f"episodes={args.episodes}", f"seed={args.seed}",
@@ -102,6 +115,8 @@ def main(argv: list[str] | None = None) -> None:
                         signals["critic_disagreement"] = q.std(0, unbiased=False).double().reshape(-1, steps)
                         relative = q.std(0, unbiased=False) / q.mean(0).abs().clamp_min(1e-6)
                         signals["critic_relative_disagreement"] = relative.double().reshape(-1, steps)
+                    observation = rollout.get("observation")
+                    signals["observation_novelty"] = detector.distance(observation).double().reshape(-1, steps)
                     gap = torch.tanh(rollout.get("policy_loc")) - rollout.get("prior_loc")
                     signals["policy_prior_gap"] = gap.reshape(-1, steps, loc.shape[-1]).double().abs().mean(-1)
                     for name, value in signals.items():

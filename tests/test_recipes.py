@@ -140,6 +140,47 @@ def test_a_finished_panda_run_deploys_with_the_calibrated_floor_and_one_share(pa
     assert last_json(proc.stdout)["ood_gate"] == resolved["ood_gate"]
 
 
+def test_a_calibrated_nav_deploy_file_carries_its_detector(nav_run, tmp_path):
+    # The trainer's own calibration on a finished nav run's weights, asked for a detector; the deploy file holds
+    # its reference set and the loader's BCF reads it, with the gate's quantiles recomputed here from a rollout.
+    from bcf_trl.algorithms.agent import make_agent
+    from bcf_trl.config.task_env import make_task_env
+    from bcf_trl.config.validate import deployed_config, deployment_summary
+    from bcf_trl.deploy import load
+    from bcf_trl.deploy.deploy_file import agent_deploy_state, write_deploy_file
+    from bcf_trl.trainers.calibration import calibrate_deployment
+    from bcf_trl.trainers.evaluation import rollout_mode
+
+    state = read_file(nav_run / "checkpoint.pt")
+    block = {**state["config"]["deployment"], "novelty_gate": [0.5, 0.95], "calibration_episodes": 3, "calibration_seed": 1000}
+    cfg = {**state["config"], "deployment": block}
+    agent = make_agent(cfg, make_task_env(cfg, 1))
+    agent.load_state_dict(state["agent"])
+    resolved = calibrate_deployment(cfg, agent.policy)
+    rollout = rollout_mode(make_task_env(cfg, 3), agent.policy, "bcf", 1000)
+    done = rollout["next", "done"].squeeze(-1).numpy()
+    steps = done.shape[1]
+    last = np.where(done.any(1), done.argmax(1), steps - 1)
+    inside = np.arange(steps)[None, :] <= last[:, None]
+    x = rollout["observation"].double().numpy()[inside]
+    episode = np.broadcast_to(np.arange(3)[:, None], inside.shape)[inside]
+    z = (x - x.mean(0)) / np.maximum(x.std(0, ddof=1), 1e-3)
+    loo = np.empty(len(x))
+    for e in range(3):
+        loo[episode == e] = np.sqrt(((z[episode == e][:, None] - z[episode != e][None]) ** 2).sum(-1)).min(1)
+    np.testing.assert_allclose(resolved["novelty"]["gate"], np.quantile(loo, [0.5, 0.95]), rtol=1e-4)
+    assert deployment_summary(resolved)["novelty"]["reference_states"] == len(x)
+    deployed = deployed_config(cfg, resolved)
+    out = write_deploy_file(agent_deploy_state(agent, deployed, int(state["frames"]), 0, nav_run), tmp_path / "policy.pt")
+    detector = load(out)._policy.novelty
+    assert detector is not None
+    np.testing.assert_allclose([detector.low, detector.high], resolved["novelty"]["gate"])
+    robot = load(out)
+    sensors = {"observation": x[0].astype(np.float32), **{name: rollout["sensors", name][0, 0].numpy() for name in robot.required if name != "observation"}}
+    action, _ = robot.act(sensors)
+    assert np.isfinite(action).all() and np.abs(action).max() <= 1.0
+
+
 @pytest.mark.parametrize("fixture, env_name, keys", [("nav_run", "nav", NAV_KEYS), ("panda_run", "panda", PANDA_KEYS)])
 def test_evaluate_checkpoint_prints_all_three_modes(fixture, env_name, keys, request, tmp_path):
     run_dir = request.getfixturevalue(fixture)

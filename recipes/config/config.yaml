@@ -53,6 +53,9 @@ deployment:                # how a trained BCF deploys (the deploy file, eval.js
   ood_gate: null           #   null: no floor; [q_low, q_high]: after training, BCF's rollouts of calibration_episodes
                            #   episodes of the training distribution give the largest dimension's action disagreement's
                            #   two quantiles, and the prior's share is at least the linear gate between them (ood_gate)
+  novelty_gate: null       #   null: none; [q_low, q_high]: the observations of the same rollouts become a novelty detector
+                           #   (bcf_trl.modules.novelty), its gate between those quantiles of their leave-one-episode-out
+                           #   nearest-neighbour distances: familiar states share by the action disagreement, novel by the above
   calibration_episodes: 20
   calibration_seed: 1000   # apart from every evaluation seed
 share_gate: null           # null: the product's share; [low, high]: the prior's share rises linearly from 0 at the

@@ -14,6 +14,7 @@ from bcf_trl.algorithms._base import Algorithm
 from bcf_trl.algorithms.agent import BCF_DIAGNOSTICS, Agent, make_optimiser, make_prior
 from bcf_trl.core.checkpoint import network_options
 from bcf_trl.modules.ensemble import EnsembleActor, make_actor_network, make_ensemble_actor, make_ensemble_critic
+from bcf_trl.modules.novelty import ObservationNovelty
 from bcf_trl.modules.policy import BCFPolicy
 from bcf_trl.objectives.losses import EnsembleSACLoss
 
@@ -71,7 +72,7 @@ def actor_and_sac_loss(
 
 
 def fusion_options(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """``BCFPolicy``'s ``fusion``, ``policy_spread``, ``share_reduce``, ``share_gate`` and ``ood_gate`` from ``cfg``;
+    """``BCFPolicy``'s ``fusion``, ``policy_spread``, ``share_reduce``, ``share_gate``, ``ood_gate`` and ``novelty`` from ``cfg``;
     files written before the options existed fused the paper's way (product, mixture std, a share per dimension,
     no gate)."""
     return {
@@ -80,6 +81,8 @@ def fusion_options(cfg: Mapping[str, Any]) -> dict[str, Any]:
         "share_reduce": cfg.get("share_reduce", "none"),
         "share_gate": cfg.get("share_gate"),  # BCFPolicy reads [low, high] (check_share_gate)
         "ood_gate": cfg.get("ood_gate"),
+        # The detector's reference observations, calibrated after training (deployment.novelty_gate).
+        "novelty": ObservationNovelty.from_record(cfg["novelty"]) if cfg.get("novelty") else None,
     }
 
 

@@ -174,10 +174,16 @@ def validate_deployment(block: Any) -> None:
     reduce = block.get("share_reduce")
     if reduce is not None and reduce not in SHARE_REDUCTIONS:
         raise ConfigError(f"deployment.share_reduce: expected null or one of {list(SHARE_REDUCTIONS)}, got {reduce!r}")
-    quantiles = check_share_gate(block.get("ood_gate"), "deployment.ood_gate")
-    if quantiles is not None:
-        if quantiles[1] > 1.0:
-            raise ConfigError(f"deployment.ood_gate: quantiles must satisfy 0 <= q_low < q_high <= 1, got {list(quantiles)}")
+    calibrated = False
+    for key in ("ood_gate", "novelty_gate"):
+        quantiles = check_share_gate(block.get(key), f"deployment.{key}")
+        if quantiles is not None:
+            if quantiles[1] > 1.0:
+                raise ConfigError(f"deployment.{key}: quantiles must satisfy 0 <= q_low < q_high <= 1, got {list(quantiles)}")
+            calibrated = True
+    if block.get("novelty_gate") is not None and block.get("share_reduce") not in (None, "none"):
+        raise ConfigError(f"deployment.novelty_gate: mixes per-dimension shares; share_reduce must be null or none, got {block.get('share_reduce')!r}")
+    if calibrated:
         for field, low in (("calibration_episodes", 1), ("calibration_seed", 0)):
             value = block.get(field)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -185,16 +191,28 @@ def validate_deployment(block: Any) -> None:
 
 
 def deployed_config(cfg: Mapping[str, Any], deployment: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``cfg`` as its BCF deploys: ``fusion``, ``share_reduce`` and ``ood_gate`` from the deployment that training resolved
-    (``bcf_trl.trainers.calibration.calibrate_deployment``, kept in the checkpoint), and its record under
+    """``cfg`` as its BCF deploys: ``fusion``, ``share_reduce``, ``ood_gate`` and ``novelty`` (the detector's record:
+    reference observations and gate) from the deployment that training resolved
+    (``bcf_trl.trainers.calibration.calibrate_deployment``, kept in the checkpoint), and its summary under
     ``deployment.resolved``; None (no deployment, or a file written before there was one): ``cfg`` as it is."""
     if not deployment:
         return dict(cfg)
     out = dict(cfg)
-    for key in ("fusion", "share_reduce", "ood_gate"):
+    for key in ("fusion", "share_reduce", "ood_gate", "novelty"):
         if deployment.get(key) is not None:
             out[key] = deployment[key]
-    out["deployment"] = {**(cfg.get("deployment") or {}), "resolved": dict(deployment)}
+    out["deployment"] = {**(cfg.get("deployment") or {}), "resolved": deployment_summary(deployment)}
+    return out
+
+
+def deployment_summary(deployment: Mapping[str, Any]) -> dict[str, Any]:
+    """A resolved deployment without its tensors (for eval.json and the record): the novelty detector's
+    reference set becomes its shape and gate."""
+    out = dict(deployment)
+    novelty = out.get("novelty")
+    if novelty is not None:
+        out["novelty"] = {"gate": list(novelty["gate"]), "reference_states": int(novelty["reference"].shape[0]),
+                          "features": int(novelty["reference"].shape[1])}
     return out
 
 

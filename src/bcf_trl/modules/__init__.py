@@ -15,6 +15,7 @@ from bcf_trl.modules.ensemble import (
     make_ensemble_critic,
 )
 from bcf_trl.modules.fusion import FusionModule, fuse_gaussians, mixture_moments
+from bcf_trl.modules.novelty import ObservationNovelty
 from bcf_trl.modules.policy import DEPLOY_MODES, BCFGaussians, BCFPolicy, squash_sample
 
 __all__ = [
@@ -26,6 +27,7 @@ __all__ = [
     "EnsembleLinear",
     "EnsembleMLP",
     "FusionModule",
+    "ObservationNovelty",
     "RandomizedPriorMLP",
     "fuse_gaussians",
     "make_actor_network",

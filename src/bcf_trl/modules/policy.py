@@ -51,6 +51,7 @@ from bcf_trl.modules.fusion import (
     gate_share,
     reduce_share,
 )
+from bcf_trl.modules.novelty import ObservationNovelty
 from bcf_trl.priors.base import ControlPrior, PriorGaussian
 from bcf_trl.priors.validity import INVALID
 
@@ -168,6 +169,13 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             the largest action dimension's ``action_disagreement`` (a detector of states unlike those the policy
             learned on, its thresholds quantiles of that spread on the training distribution:
             ``recipes/calibrate_gate.py --as-ood-gate``); the share is ``max(share, gate)``, after ``share_reduce``.
+        novelty: ``None`` or an :class:`bcf_trl.modules.novelty.ObservationNovelty`: a detector of unfamiliar
+            observations that chooses which spread decides the share. With ``g`` its gate (0 familiar, 1 novel),
+            the share is ``g * share + (1 - g) * share_familiar``, ``share_familiar`` the action-units share of the
+            members' disagreement about the executed action (``action_disagreement``): where the observation is
+            like the training distribution's, members that agree about the action they execute (saturated ones
+            included) are sure; elsewhere the configured spread decides. Needs ``share_reduce='none'``; applied
+            before ``ood_gate``. Calibrated after training (``deployment.novelty_gate``).
 
     Writes ``action`` (always finite, in [-1, 1]), ``loc``/``scale`` (the
     pre-squash Gaussian acted on), ``prior_share`` (the prior's fraction of
@@ -186,6 +194,7 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
         share_reduce: str = "none",
         share_gate: Sequence[float] | None = None,
         ood_gate: Sequence[float] | None = None,
+        novelty: ObservationNovelty | None = None,
     ) -> None:
         super().__init__()
         if policy_spread not in POLICY_SPREADS:
@@ -198,7 +207,9 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             )
         self.ensemble_actor = ensemble_actor
         self.prior = prior
+        self.novelty: ObservationNovelty | None = None
         self.set_deployment(share_reduce, ood_gate, fusion)
+        self.set_novelty(novelty)
         self.fusion = FusionModule()
         self.mode = mode
         self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
@@ -230,8 +241,18 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
                 f"share_reduce: 'task' needs a controller that says how far each action moves the task "
                 f"(a task_weight(sensors) method, as the reacher's have); {type(self.prior.controller).__name__} has none"
             )
+        if self.novelty is not None and share_reduce != "none":
+            raise ConfigError(f"share_reduce: a novelty detector mixes per-dimension shares; use none, got {share_reduce!r}")
         self.share_reduce = share_reduce
         self.ood_gate = check_share_gate(ood_gate, "ood_gate")
+
+    def set_novelty(self, novelty: ObservationNovelty | None) -> None:
+        """Sets (or, with None, removes) the novelty detector (see the class docstring)."""
+        if novelty is not None and not isinstance(novelty, ObservationNovelty):
+            raise ConfigError(f"novelty: expected an ObservationNovelty or None, got {type(novelty).__name__}")
+        if novelty is not None and self.share_reduce != "none":
+            raise ConfigError(f"novelty: a novelty detector mixes per-dimension shares; share_reduce must be none, got {self.share_reduce!r}")
+        self.novelty = novelty
 
     def gaussians(
         self,
@@ -285,13 +306,26 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
                 # different proportions is a third controller that neither expert vouches for.
                 task_weight = self.prior.controller.task_weight(tensordict) if self.share_reduce == "task" else None
                 share = reduce_share(share, policy_var, prior_var, self.share_reduce, task_weight).to(loc.dtype)
+            if self.novelty is not None:
+                # Familiar observations: the members' agreement about the executed action says the policy is sure
+                # (their pre-squash stds count saturated members as unsure); novel ones keep the configured spread.
+                action_var = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, "action_disagreement")
+                prior_action_var = prior.scale.square().to(action_var.dtype)
+                familiar = (action_var / (action_var + prior_action_var)).to(loc.dtype)
+                novel = self.novelty(tensordict.get(self.ensemble_actor.in_keys[0])).to(loc.dtype)
+                share = novel * share + (1.0 - novel) * familiar
             if self.ood_gate is not None:
                 # Wherever the members disagree about the executed action more than they did on the training
                 # distribution, the prior's share rises to 1 whatever the product says.
                 disagreement = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, "action_disagreement")
                 floor = gate_share(disagreement.amax(-1, keepdim=True).sqrt(), *self.ood_gate).to(loc.dtype)
                 share = torch.maximum(share, floor)
-            if self.policy_spread in ACTION_SPREADS or self.share_reduce != "none" or self.ood_gate is not None:
+            if (
+                self.policy_spread in ACTION_SPREADS
+                or self.share_reduce != "none"
+                or self.ood_gate is not None
+                or self.novelty is not None
+            ):
                 # The share is no longer the product's own: the fused mean moves from the policy's
                 # toward the prior's by it (the product's mean, had the share been left alone).
                 loc = ensemble.policy_loc + share * (prior.presquash_loc - ensemble.policy_loc)

@@ -23,6 +23,7 @@ from tensordict import TensorDictBase
 from bcf_trl.config.task_env import make_task_env
 from bcf_trl.core.exceptions import ConfigError
 from bcf_trl.modules.fusion import SHARE_REDUCTIONS, action_variance, check_share_gate
+from bcf_trl.modules.novelty import MIN_FEATURE_STD, ObservationNovelty, leave_one_episode_out
 from bcf_trl.modules.policy import BCFPolicy
 from bcf_trl.trainers.evaluation import rollout_mode
 
@@ -87,6 +88,41 @@ def calibrate_gate(
     }
 
 
+def _quantile_pair(quantiles: Sequence[float]) -> tuple[float, float]:
+    checked = check_share_gate(quantiles, "quantiles")
+    if checked is None or checked[1] > 1.0:
+        raise ConfigError(f"quantiles: expected 0 <= q_low < q_high <= 1, got {None if checked is None else list(checked)}")
+    return checked
+
+
+def calibrate_novelty(rollout: TensorDictBase, quantiles: Sequence[float], observation_key: str = "observation") -> dict[str, Any]:
+    """The novelty detector of a calibration rollout (:class:`bcf_trl.modules.novelty.ObservationNovelty`).
+
+    The reference set is every state of each world's first episode; the gate's ``[low, high]`` are the
+    ``quantiles`` of the states' leave-one-episode-out distances (each to the nearest state of another episode,
+    standardised by the set's mean and std).
+
+    Returns:
+        ``novelty`` (the detector's record: ``reference``, ``mean``, ``std``, ``gate``) and ``calibration``
+        (``quantiles``, ``states``, the distances' ``mean`` and ``max``).
+    """
+    q_low, q_high = _quantile_pair(quantiles)
+    inside = episode_states(rollout)
+    observations = rollout.get(observation_key).reshape(*inside.shape, -1)[inside].float()
+    episode = torch.arange(inside.shape[0])[:, None].expand_as(inside)[inside]
+    mean, std = observations.mean(0), observations.std(0).clamp_min(MIN_FEATURE_STD)
+    distances = leave_one_episode_out(observations, episode, mean, std)
+    low, high = torch.quantile(distances, torch.tensor([q_low, q_high], dtype=distances.dtype)).tolist()
+    if not high > low:
+        raise ConfigError(f"quantiles: the distances' {q_low} and {q_high} quantiles are equal ({low:.4g}); choose levels further apart")
+    detector = ObservationNovelty(observations, [low, high], mean, std)
+    return {
+        "novelty": detector.record(),
+        "calibration": {"quantiles": [q_low, q_high], "states": int(distances.numel()),
+                        "mean": float(distances.mean()), "max": float(distances.max())},
+    }
+
+
 def gated_config(cfg: Mapping[str, Any], gate: Sequence[float], spread: str, share_reduce: str) -> dict[str, Any]:
     """``cfg`` deploying BCF as the gated blend: ``fusion=blend``, the spread, the reduction and the gate."""
     checked = check_share_gate(gate)
@@ -107,31 +143,38 @@ def calibrate_deployment(cfg: Mapping[str, Any], policy: BCFPolicy) -> dict[str,
     """How a trained BCF deploys, from its configuration's ``deployment`` block (None: as it trained).
 
     ``deployment.fusion`` and ``deployment.share_reduce`` (not null) replace the training's ``fusion`` and
-    ``share_reduce``; ``deployment.ood_gate``
+    ``share_reduce``; ``deployment.novelty_gate`` (not null) fits a novelty detector to the observations of the
+    same calibration rollouts (:func:`calibrate_novelty`); ``deployment.ood_gate``
     (``[q_low, q_high]``, not null) becomes the policy's ``ood_gate``: the two quantiles of the largest
     dimension's action disagreement on BCF's deterministic rollouts of ``calibration_episodes`` episodes of the
     training distribution, seeded ``calibration_seed`` (as ``recipes/calibrate_gate.py --as-ood-gate`` reads a
     deploy file). Other algorithms deploy as they trained.
 
     Returns:
-        ``fusion``, ``share_reduce`` and ``ood_gate`` (each None where the block leaves it), and the calibration's
-        record. The calibration rolls BCF out as it trained (the floor is read from the states it learned on).
+        ``fusion``, ``share_reduce``, ``ood_gate`` and ``novelty`` (each None where the block leaves it), and the
+        calibrations' records. The calibration rolls BCF out as it trained (the floor is read from the states it learned on).
     """
     request = cfg.get("deployment") or {}
     fusion, reduce, quantiles = request.get("fusion"), request.get("share_reduce"), request.get("ood_gate")
-    if cfg["algo"]["name"] != "bcf" or (fusion is None and reduce is None and quantiles is None):
+    novelty_quantiles = request.get("novelty_gate")
+    if cfg["algo"]["name"] != "bcf" or all(v is None for v in (fusion, reduce, quantiles, novelty_quantiles)):
         return None
-    resolved: dict[str, Any] = {"fusion": fusion, "share_reduce": reduce, "ood_gate": None}
-    if quantiles is not None:
+    resolved: dict[str, Any] = {"fusion": fusion, "share_reduce": reduce, "ood_gate": None, "novelty": None}
+    if quantiles is not None or novelty_quantiles is not None:
         episodes, seed = int(request["calibration_episodes"]), int(request["calibration_seed"])
         env = make_task_env(cfg, episodes)
         try:
-            rollout = rollout_mode(env, policy, "bcf", seed)
+            rollout = rollout_mode(env, policy, "bcf", seed).cpu()
         finally:
             env.close()
-        calibration = calibrate_gate(rollout.cpu(), "action_disagreement", "max", quantiles)
-        resolved["ood_gate"] = calibration.pop("share_gate")
-        resolved["calibration"] = {"episodes": episodes, "seed": seed, **calibration}
+        if quantiles is not None:
+            calibration = calibrate_gate(rollout, "action_disagreement", "max", quantiles)
+            resolved["ood_gate"] = calibration.pop("share_gate")
+            resolved["calibration"] = {"episodes": episodes, "seed": seed, **calibration}
+        if novelty_quantiles is not None:
+            fitted = calibrate_novelty(rollout, novelty_quantiles, policy.ensemble_actor.in_keys[0])
+            resolved["novelty"] = fitted["novelty"]
+            resolved["novelty_calibration"] = {"episodes": episodes, "seed": seed, **fitted["calibration"]}
     return resolved
 
 
@@ -139,6 +182,7 @@ __all__ = [
     "action_spread",
     "calibrate_deployment",
     "calibrate_gate",
+    "calibrate_novelty",
     "episode_states",
     "gate_statistic",
     "gated_config",

@@ -52,10 +52,11 @@ from tqdm import tqdm
 
 from bcf_trl.algorithms.agent import TRANSITION_KEYS, Agent, make_agent
 from bcf_trl.config.task_env import make_task_env
-from bcf_trl.config.validate import DEVICE_PATTERN, resolve_device, resolve_threads, trust_checkpoint, validate_training
+from bcf_trl.config.validate import DEVICE_PATTERN, deployment_summary, resolve_device, resolve_threads, trust_checkpoint, validate_training
 from bcf_trl.core.checkpoint import load_agent_weights, load_checkpoint, save_checkpoint
 from bcf_trl.core.exceptions import CheckpointError, ConfigError
 from bcf_trl.deploy.deploy_file import agent_deploy_state, write_deploy_file
+from bcf_trl.modules.novelty import ObservationNovelty
 from bcf_trl.objectives.losses import EnsembleSACLoss
 from bcf_trl.objectives.returns import n_step_transitions
 from bcf_trl.objectives.schedules import StepSchedule
@@ -489,6 +490,8 @@ class Trainer:
             policy.set_deployment(
                 deployment["share_reduce"] or policy.share_reduce, deployment["ood_gate"] or policy.ood_gate, deployment["fusion"]
             )
+            if deployment.get("novelty") is not None:
+                policy.set_novelty(ObservationNovelty.from_record(deployment["novelty"]).to(self.device))
             self.deployment = deployment
             self._checkpoint()
             summaries, rollouts = self.evaluate(keep_rollouts=self.cfg.get("plot", True))
@@ -507,7 +510,7 @@ class Trainer:
             "modes": summaries,
         }
         if deployment is not None:
-            result["deployment"] = deployment
+            result["deployment"] = deployment_summary(deployment)
         (self.run_dir / "eval.json").write_text(json.dumps(result, indent=2))
         plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "learning_curve.png", title=f"{self.cfg['algo']['name']} on {self.cfg['env']['name']}")
         if rollouts:
