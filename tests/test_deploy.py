@@ -21,6 +21,7 @@ from bcf_trl.core.checkpoint import load_checkpoint, read_file
 from bcf_trl.core.exceptions import CheckpointError, ConfigError
 from bcf_trl.deploy import DeployedBCF, frame_sensors, load
 from bcf_trl.modules.ensemble import EnsembleActor, make_actor_network
+from bcf_trl.modules.novelty import ObservationNovelty
 from bcf_trl.modules.policy import DEPLOY_MODES, BCFPolicy
 from bcf_trl.priors import ControlPrior, make_controller
 from bcf_trl.reports.evaluate_cli import run_evaluation
@@ -350,6 +351,49 @@ def test_compiled_act_equals_eager_act_fallback_included(nav_checkpoint, referen
             for key in ("policy_loc", "policy_scale", "prior_loc", "prior_scale", "loc", "scale", "prior_share"):
                 np.testing.assert_allclose(info[key], expected_info[key], rtol=1e-5, atol=1e-5, err_msg=key)
     assert compiled.act(broken)[1]["fallback"] is True
+
+
+@pytest.mark.skipif(
+    not any(shutil.which(name) for name in ("g++", "c++", "clang++")),
+    reason="torch.compile's CPU backend needs a C++ compiler",
+)
+def test_compiled_act_equals_eager_act_under_a_novelty_detector(nav_checkpoint, reference):
+    # The detector's share reads the members' action moments (Gauss-Hermite constants) and the reference set.
+    frames = [frame_sensors(frame) for frame in nav_frames(reference[1])]
+    observations = torch.as_tensor(np.stack([f["observation"] for f in frames]))
+    detector = ObservationNovelty(observations[:3] + 0.01 * torch.randn(3, 19, generator=torch.Generator().manual_seed(0)), [0.5, 5.0])
+    eager, compiled = load(nav_checkpoint), load(nav_checkpoint)
+    eager._policy.set_novelty(detector)
+    compiled._policy.set_novelty(detector)
+    compiled = DeployedBCF(compiled._policy, compiled._shapes, compiled=True)
+    shares = []
+    for sensors in frames:
+        expected, expected_info = eager.act(sensors)
+        action, info = compiled.act(sensors)
+        np.testing.assert_allclose(action, expected, atol=1e-5)
+        np.testing.assert_allclose(info["prior_share"], expected_info["prior_share"], rtol=1e-5, atol=1e-5)
+        shares.append(info["prior_share"])
+    # Near the reference the share is the action disagreement's, not the product's the file fuses without it.
+    assert not np.allclose(shares[0], load(nav_checkpoint).act(frames[0])[1]["prior_share"], atol=1e-3)
+
+
+@pytest.mark.skipif(
+    not any(shutil.which(name) for name in ("g++", "c++", "clang++")),
+    reason="torch.compile's CPU backend needs a C++ compiler",
+)
+def test_two_compiled_steps_of_different_fusions_keep_their_own_graphs(nav_checkpoint, reference):
+    # One process, one code object: the second step must not run the first one's graph.
+    frames = [frame_sensors(frame) for frame in nav_frames(reference[1])][:3]
+    product = load(nav_checkpoint, compiled=True)
+    blend = load(nav_checkpoint)
+    blend._policy.set_deployment("max", None, "blend")
+    eager_blend = load(nav_checkpoint)
+    eager_blend._policy.set_deployment("max", None, "blend")
+    blend = DeployedBCF(blend._policy, blend._shapes, compiled=True)
+    for sensors in frames:
+        np.testing.assert_allclose(blend.act(sensors)[0], eager_blend.act(sensors)[0], atol=1e-5)
+        np.testing.assert_allclose(product.act(sensors)[0], load(nav_checkpoint).act(sensors)[0], atol=1e-5)
+    assert not np.allclose(blend.act(frames[0])[0], product.act(frames[0])[0], atol=1e-4)
 
 
 def test_compiled_needs_a_torch_controller():

@@ -16,12 +16,13 @@ here (the longest with an empty compile cache), once per process. The controller
 navigation priors are; one that leaves torch (the Panda's mink QP and numpy
 controllers) cannot be traced, and building the step raises ``ConfigError``.
 
-Only the guards on tensors are kept (``torch.compiler.keep_tensor_guards_unsafe``):
-checking the policy's whole module tree at every call cost a third of the
-call. The policy's Python-level settings (``prior_space``, the controller's
-gains, ``sigma_model``) are therefore fixed at compile time; build a new step
-after changing them. Weights and buffers changed in place are read at every
-call.
+The guards kept (:func:`configuration_guards`) are those on tensors and those on the step's own
+Python-level settings (constants and ids reached from it: the fusion rule, the share's spread and
+reduction, the gates, whether a novelty detector is set, the ensemble's size): checking the policy's
+whole module tree at every call cost a third of the call, and with tensor guards alone every step of a
+process shared the first one's graph, whatever its configuration (the code object is the same). Settings
+deeper than those guards (the controller's gains, ``sigma_model``) are fixed at compile time; build a new
+step after changing them. Weights and buffers changed in place are read at every call.
 """
 
 from __future__ import annotations
@@ -38,6 +39,16 @@ from bcf_trl.modules.policy import BCFGaussians, BCFPolicy
 from bcf_trl.priors.base import PriorGaussian
 
 OBSERVATION = "observation"
+
+
+# Guards on the step's own settings: the sources reached from ``self`` that hold a constant or an object's id.
+SETTING_GUARDS = ("CONSTANT_MATCH", "EQUALS_MATCH", "ID_MATCH")
+
+
+def configuration_guards(entries: list) -> list[bool]:
+    """``guard_filter_fn`` of the compiled step: the tensor guards, and the guards on the step's settings."""
+    tensors = torch.compiler.keep_tensor_guards_unsafe(entries)
+    return [kept or (entry.name.startswith("self") and entry.guard_type in SETTING_GUARDS) for kept, entry in zip(tensors, entries)]
 
 
 class CompiledBCFStep:
@@ -66,7 +77,7 @@ class CompiledBCFStep:
         self._compiled = torch.compile(
             self._step,
             dynamic=False,
-            options={"cpp_wrapper": True, "guard_filter_fn": torch.compiler.keep_tensor_guards_unsafe},
+            options={"cpp_wrapper": True, "guard_filter_fn": configuration_guards},
         )
         self._warm_up()
 

@@ -18,8 +18,11 @@ import torch
 
 # Gauss-Hermite nodes for E[f(u)], u ~ N(mu, sigma^2): exact for polynomials of degree < 2 * 32,
 # and within 1e-6 of a 10^6-sample Monte Carlo for tanh at the stds BCF's members reach (tests).
-_NODES, _WEIGHTS = np.polynomial.hermite_e.hermegauss(32)
-_WEIGHTS = _WEIGHTS / math.sqrt(2.0 * math.pi)
+_nodes, _weights = np.polynomial.hermite_e.hermegauss(32)
+# Plain floats, not arrays: torch.compile bakes them into the graph as constants (two module-level arrays of one
+# shape become two guarded inputs, and its guard builder compares them, which fails).
+_NODES = tuple(float(x) for x in _nodes)
+_WEIGHTS = tuple(float(w) / math.sqrt(2.0 * math.pi) for w in _weights)
 
 
 def tanh_gaussian_moments(loc: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -31,8 +34,8 @@ def tanh_gaussian_moments(loc: torch.Tensor, scale: torch.Tensor) -> tuple[torch
     Returns:
         ``(mean, std)`` of the executed action, same shape, computed in float64.
     """
-    nodes = torch.as_tensor(_NODES, dtype=torch.float64, device=loc.device)
-    weights = torch.as_tensor(_WEIGHTS, dtype=torch.float64, device=loc.device)
+    nodes = torch.tensor(_NODES, dtype=torch.float64, device=loc.device)
+    weights = torch.tensor(_WEIGHTS, dtype=torch.float64, device=loc.device)
     u = loc.double().unsqueeze(-1) + scale.double().unsqueeze(-1) * nodes
     action = torch.tanh(u)
     mean = (action * weights).sum(-1)
