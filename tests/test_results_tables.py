@@ -267,6 +267,23 @@ def test_results_navigation_fusion_screens_are_the_committed_cells():
             check_slashed(text, cell_values(folder, "bcf", "bcf", region), keys, f"nav screen {row[0]} {region}")
 
 
+NOVELTY_SCREEN = {"30 episodes: product (today)": (SCREENS / "product_mixture_none", "bcf"),
+                  "30 episodes: product, novelty q90/q99": (SCREENS / "novelty_q90_q99", "bcf"),
+                  "50 episodes: policy alone": (SCREENS / "novelty_q90_q99_50ep", "policy"),
+                  "50 episodes: product (today, RESULTS §1.2)": (NAV, "bcf"),
+                  "50 episodes: product, novelty q90/q99": (SCREENS / "novelty_q90_q99_50ep", "bcf")}
+
+
+def test_navigation_novelty_screen_is_the_committed_cells():
+    rows = table_after(CONFIDENCE_STUDY, "| BCF step, three shipped files | train: SPL / success / collisions |")
+    assert [row[0] for row in rows] == list(NOVELTY_SCREEN)
+    for row in rows:
+        folder, mode = NOVELTY_SCREEN[row[0]]
+        for region, text in (("train", row[1]), ("unseen", row[2])):
+            check_slashed(text, cell_values(folder, "bcf", mode, region), ("spl", "success_rate", "collision_rate"),
+                          f"novelty screen {row[0]} {region}")
+
+
 def test_results_reacher_fusion_screens_are_the_committed_cells():
     rows = table_after(RESULTS, "| BCF step | train: success, manipulability | behind: success, joint limits |")
     assert len(rows) == len(REACHER_SCREENS)
@@ -317,7 +334,8 @@ CONFIDENCE = {"nav": "results/nav/confidence/bcf_20k.json", "reacher 50k": "resu
 SIGNALS = {"pre-squash mixture std (the paper's)": "presquash_mixture_std",
            "pre-squash disagreement": "presquash_disagreement", "pre-squash own std": "presquash_own_std",
            "action-space mixture std": "action_mixture_std", "action-space disagreement": "action_disagreement",
-           "prior's share of the product": "prior_share", "gap between policy and prior actions": "policy_prior_gap"}
+           "prior's share of the product": "prior_share", "gap between policy and prior actions": "policy_prior_gap",
+           "observation novelty (not the ensemble's)": "observation_novelty"}
 
 
 def test_results_auroc_table_is_the_committed_measurements():
@@ -516,13 +534,13 @@ def test_results_training_under_one_share_table_is_the_committed_cells():
 
 
 def test_results_default_trained_again_table_is_the_committed_cells():
-    """The committed 50k files and the runs trained again from scratch, seeds 1 and 2, under the deployment default
+    """The committed 50k files and the runs trained again from scratch, seeds 0-2, under the deployment default
     (the study's table; RESULTS §5.2 quotes it)."""
-    rows = table_after(CONFIDENCE_STUDY, "| reacher 50k, seeds 1 and 2, the deployment default |")
+    rows = table_after(CONFIDENCE_STUDY, "| reacher 50k, seeds 0-2, the deployment default |")
     assert len(rows) == 2
     folders = (BUDGET_50K / "deployment_default", REPO / "results" / "panda" / "confidence" / "default_50k" / "deployment")
     for row, folder in zip(rows, folders):
-        cells = {region: cell_values(folder, "bcf", "bcf", region, seeds=(1, 2)) for region in ("train", "behind", "high")}
+        cells = {region: cell_values(folder, "bcf", "bcf", region) for region in ("train", "behind", "high")}
         success, ratio = (x.strip() for x in row[1].split(","))
         check_mean_std(success, cells["train"], "success_rate", f"{row[0]} train success")
         check_ratio_to_rrmc(ratio, cells["train"], "train", row[0])
