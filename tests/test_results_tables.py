@@ -533,6 +533,20 @@ def test_results_training_under_one_share_table_is_the_committed_cells():
                           sep=",")
 
 
+def test_default_to_110k_table_is_the_committed_cells():
+    rows = table_after(CONFIDENCE_STUDY, "| reacher, seed 1 trained again, the deployment default |")
+    folders = {"50k frames": REPO / "results" / "panda" / "confidence" / "default_50k" / "deployment",
+               "110k frames": REPO / "results" / "panda" / "confidence" / "default_110k" / "deployment"}
+    assert [row[0] for row in rows] == list(folders)
+    for row in rows:
+        cells = {region: cell_values(folders[row[0]], "bcf", "bcf", region, seeds=(1,)) for region in ("train", "behind", "high")}
+        success, ratio = (x.strip() for x in row[1].split(","))
+        check_mean_std(success, cells["train"], "success_rate", f"{row[0]} train success")
+        check_ratio_to_rrmc(ratio, cells["train"], "train", row[0])
+        check_slashed(row[2], cells["behind"], ("success_rate", "joint_limit_rate"), f"{row[0]} behind", sep=",")
+        check_mean_std(row[3], cells["high"], "success_rate", f"{row[0]} high success")
+
+
 def test_results_default_trained_again_table_is_the_committed_cells():
     """The committed 50k files and the runs trained again from scratch, seeds 0-2, under the deployment default
     (the study's table; RESULTS §5.2 quotes it)."""
