@@ -50,6 +50,21 @@ def episode_states(rollout: TensorDictBase) -> torch.Tensor:
     return torch.arange(steps)[None, :] <= last[:, None]
 
 
+def _quantile_pair(quantiles: Sequence[float]) -> tuple[float, float]:
+    checked = check_share_gate(quantiles, "quantiles")
+    if checked is None or checked[1] > 1.0:
+        raise ConfigError(f"quantiles: expected 0 <= q_low < q_high <= 1, got {None if checked is None else list(checked)}")
+    return checked
+
+
+def _thresholds(values: torch.Tensor, q_low: float, q_high: float, whose: str) -> tuple[float, float]:
+    """The two quantiles of ``values`` a gate runs between; equal ones would make a step, not a gate."""
+    low, high = torch.quantile(values, torch.tensor([q_low, q_high], dtype=values.dtype)).tolist()
+    if not high > low:
+        raise ConfigError(f"quantiles: the {whose} {q_low} and {q_high} quantiles are equal ({low:.4g}); choose levels further apart")
+    return low, high
+
+
 def calibrate_gate(
     rollout: TensorDictBase, spread: str, share_reduce: str, quantiles: Sequence[float]
 ) -> dict[str, Any]:
@@ -66,19 +81,14 @@ def calibrate_gate(
         ``share_gate`` (``[low, high]``), ``quantiles``, ``states`` (how many were read) and the statistic's
         ``mean`` and ``max``.
     """
-    checked = check_share_gate(quantiles, "quantiles")
-    if checked is None or checked[1] > 1.0:
-        raise ConfigError(f"quantiles: expected 0 <= q_low < q_high <= 1, got {None if checked is None else list(checked)}")
-    q_low, q_high = checked
+    q_low, q_high = _quantile_pair(quantiles)
     loc = rollout.get("ensemble_loc")
     steps = rollout.shape[-1]
     loc = loc.reshape(-1, steps, *loc.shape[-2:])
     scale = rollout.get("ensemble_scale").reshape(loc.shape)
     inside = episode_states(rollout)
     values = gate_statistic(action_spread(loc[inside], scale[inside], spread), share_reduce)
-    low, high = torch.quantile(values, torch.tensor([q_low, q_high], dtype=values.dtype)).tolist()
-    if not high > low:
-        raise ConfigError(f"quantiles: the spread's {q_low} and {q_high} quantiles are equal ({low:.4g}); choose levels further apart")
+    low, high = _thresholds(values, q_low, q_high, "spread's")
     return {
         "share_gate": [low, high],
         "quantiles": [q_low, q_high],
@@ -86,13 +96,6 @@ def calibrate_gate(
         "mean": float(values.mean()),
         "max": float(values.max()),
     }
-
-
-def _quantile_pair(quantiles: Sequence[float]) -> tuple[float, float]:
-    checked = check_share_gate(quantiles, "quantiles")
-    if checked is None or checked[1] > 1.0:
-        raise ConfigError(f"quantiles: expected 0 <= q_low < q_high <= 1, got {None if checked is None else list(checked)}")
-    return checked
 
 
 def calibrate_novelty(rollout: TensorDictBase, quantiles: Sequence[float], observation_key: str = "observation") -> dict[str, Any]:
@@ -112,9 +115,7 @@ def calibrate_novelty(rollout: TensorDictBase, quantiles: Sequence[float], obser
     episode = torch.arange(inside.shape[0])[:, None].expand_as(inside)[inside]
     mean, std = observations.mean(0), observations.std(0).clamp_min(MIN_FEATURE_STD)
     distances = leave_one_episode_out(observations, episode, mean, std)
-    low, high = torch.quantile(distances, torch.tensor([q_low, q_high], dtype=distances.dtype)).tolist()
-    if not high > low:
-        raise ConfigError(f"quantiles: the distances' {q_low} and {q_high} quantiles are equal ({low:.4g}); choose levels further apart")
+    low, high = _thresholds(distances, q_low, q_high, "distances'")
     detector = ObservationNovelty(observations, [low, high], mean, std)
     return {
         "novelty": detector.record(),
