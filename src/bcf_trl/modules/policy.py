@@ -292,10 +292,22 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
                 spread = ensemble.ensemble_loc.std(-2, unbiased=False).clamp_min(MIN_DISAGREEMENT)
             loc, scale, share = self.fusion.fuse(ensemble.policy_loc, spread, prior.presquash_loc, prior.presquash_scale)
             policy_var, prior_var = spread.square(), prior.presquash_scale.square()
+            # The members' disagreement about the executed action (Gauss-Hermite moments of every member), once
+            # for the steps that read it: the action-disagreement share, the novelty detector's familiar share and
+            # the out-of-distribution floor.
+            action_disagreement = (
+                action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, "action_disagreement")
+                if self.policy_spread == "action_disagreement" or self.novelty is not None or self.ood_gate is not None
+                else None
+            )
             if self.policy_spread in ACTION_SPREADS:
                 # Both spreads in action units: where the members' mean actions agree (saturated members
                 # included), the policy is sure, whatever their pre-squash stds.
-                policy_var = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, self.policy_spread)
+                policy_var = (
+                    action_disagreement
+                    if self.policy_spread == "action_disagreement"
+                    else action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, self.policy_spread)
+                )
                 prior_var = prior.scale.square().to(policy_var.dtype)
                 if self.share_gate is None:
                     share = (policy_var / (policy_var + prior_var)).to(loc.dtype)
@@ -309,16 +321,14 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             if self.novelty is not None:
                 # Familiar observations: the members' agreement about the executed action says the policy is sure
                 # (their pre-squash stds count saturated members as unsure); novel ones keep the configured spread.
-                action_var = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, "action_disagreement")
-                prior_action_var = prior.scale.square().to(action_var.dtype)
-                familiar = (action_var / (action_var + prior_action_var)).to(loc.dtype)
+                prior_action_var = prior.scale.square().to(action_disagreement.dtype)
+                familiar = (action_disagreement / (action_disagreement + prior_action_var)).to(loc.dtype)
                 novel = self.novelty(tensordict.get(self.ensemble_actor.in_keys[0])).to(loc.dtype)
                 share = novel * share + (1.0 - novel) * familiar
             if self.ood_gate is not None:
                 # Wherever the members disagree about the executed action more than they did on the training
                 # distribution, the prior's share rises to 1 whatever the product says.
-                disagreement = action_variance(ensemble.ensemble_loc, ensemble.ensemble_scale, "action_disagreement")
-                floor = gate_share(disagreement.amax(-1, keepdim=True).sqrt(), *self.ood_gate).to(loc.dtype)
+                floor = gate_share(action_disagreement.amax(-1, keepdim=True).sqrt(), *self.ood_gate).to(loc.dtype)
                 share = torch.maximum(share, floor)
             if (
                 self.policy_spread in ACTION_SPREADS
