@@ -62,10 +62,10 @@ def main(argv: list[str] | None = None) -> None:
         from bcf_trl.config.compose import compose_config
         from bcf_trl.core.checkpoint import is_deploy_file, load_checkpoint
         from bcf_trl.modules.confidence import ensemble_signals, signal_table
+        from bcf_trl.modules.novelty import ObservationNovelty
         from bcf_trl.reports.deployment_table import CONDITION_SETS
         from bcf_trl.reports.evaluate_cli import prepare_evaluation
-        from bcf_trl.modules.novelty import ObservationNovelty
-        from bcf_trl.trainers.calibration import calibrate_novelty
+        from bcf_trl.trainers.calibration import calibrate_novelty, episode_states
         from bcf_trl.trainers.diagnostics import member_q_values
         from bcf_trl.trainers.evaluation import rollout_mode
 
@@ -95,10 +95,8 @@ def main(argv: list[str] | None = None) -> None:
                 for mode in MODES:
                     rollout = rollout_mode(env, agent.policy, mode, args.seed)
                     metrics = env.episode_metrics(rollout)
-                    done = rollout.get(("next", "done")).reshape(-1, rollout.shape[-1])
-                    steps = done.shape[-1]
-                    end = torch.where(done.any(-1), done.float().argmax(-1), torch.full_like(done[:, 0], steps - 1, dtype=torch.long))
-                    in_episode = torch.arange(steps)[None, :] <= end[:, None]  # [episodes, T]
+                    in_episode = episode_states(rollout)  # [episodes, T]: each world's first episode
+                    steps = in_episode.shape[-1]
                     loc = rollout.get("ensemble_loc").reshape(-1, steps, *rollout.get("ensemble_loc").shape[-2:])
                     scale = rollout.get("ensemble_scale").reshape(loc.shape)
                     signals = ensemble_signals(loc, scale)  # [episodes, T]
