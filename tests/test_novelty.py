@@ -126,6 +126,7 @@ def test_share_moves_from_the_action_disagreement_to_the_product_as_the_observat
     td = TensorDict({"observation": obs, "sensors": {"x": torch.zeros(3, 2)}}, [3])
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         out = make_policy(detector)(td)
+    # 2e-4: the Monte Carlo's error in the members' mean actions (2e6 samples, about 1e-4), as in test_share_gate.
     assert torch.allclose(out["prior_share"].double(), torch.as_tensor(share), atol=2e-4)
     assert torch.allclose(out["action"].double(), torch.as_tensor(action), atol=2e-4)
 
