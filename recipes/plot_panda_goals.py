@@ -1,6 +1,6 @@
 """The reacher's manipulability-and-uncertainty figure from a shipped BCF file (bcf_trl.reports.panda_goal_figure).
 
-    python recipes/plot_panda_goals.py --checkpoint results/panda/bcf/policy.pt \
+    python recipes/plot_panda_goals.py --checkpoint results/panda/bcf/seed1/policy.pt \
         --sets train behind --seed 0 --out docs/figures/panda_manipulability_uncertainty.png
 
 Writes the PNG and, beside it, a .json with each goal's numbers (per mode:

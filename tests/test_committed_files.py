@@ -128,10 +128,20 @@ RECORDS = sorted((REPO / "results").rglob("shipped.json"))
 @pytest.mark.parametrize("record", RECORDS, ids=lambda p: str(p.parent.relative_to(REPO / "results")))
 def test_the_shipped_seed_reads_the_one_shipped_file(record):
     shipped = json.loads(record.read_text())
+    if "shipped_from" in shipped:
+        # A file shipped here from another study (ship.py --to): that study's seed path reads it, and its record
+        # says it went here.
+        source = record.parent / shipped["shipped_from"]
+        assert sha256(record.parent / "policy.pt") == shipped["sha256"] and not source.exists()
+        assert resolve_deploy_file(source).resolve() == (record.parent / "policy.pt").resolve()
+        left = json.loads((source.parent.parent / "shipped.json").read_text())
+        assert (source.parent.parent / left["shipped_to"]).resolve() == (record.parent / "policy.pt").resolve()
+        return
     algo_dir, seed_dir = record.parent, record.parent / f"seed{shipped['seed']}"
-    assert sha256(algo_dir / "policy.pt") == shipped["sha256"]
+    target = algo_dir / shipped.get("shipped_to", "policy.pt")
+    assert sha256(target) == shipped["sha256"]
     assert (seed_dir / "eval.json").is_file() and not (seed_dir / "policy.pt").exists()
-    assert resolve_deploy_file(seed_dir / "policy.pt") == algo_dir / "policy.pt"
+    assert resolve_deploy_file(seed_dir / "policy.pt").resolve() == target.resolve()
 
 
 def test_every_recorded_seed_of_a_shipped_algorithm_still_reads():

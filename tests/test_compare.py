@@ -225,3 +225,56 @@ def test_ship_copies_the_ranked_seeds_deploy_file_and_says_why(tmp_path):
         assert (tmp_path / "bcf" / "seed1" / "policy.pt").read_bytes() == b"weights of bcf seed 1"
         assert not (tmp_path / "bcf" / "seed0" / "policy.pt").exists()
         assert json.loads((tmp_path / "bcf" / "shipped.json").read_text())["seed"] == 0
+
+
+def fake_reacher_run(folder, seed: int, success: float, manipulability: float, weights: bytes) -> None:
+    """A finished reacher run as ship.py reads it: config, metrics, final evaluation and a deploy file."""
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump({"algo": {"name": "bcf"}, "prior": {"name": "rrmc"}, "seed": seed, "env": {"name": "panda"}}))
+    (folder / "metrics.csv").write_text("frames,eval/bcf/success_rate\n1000,%s\n" % success)
+    final = {"success_rate": success, "manipulability_mean": manipulability}
+    (folder / "eval.json").write_text(json.dumps({"frames": 1000, "modes": {"bcf": final, "prior": final}}))
+    (folder / "policy.pt").write_bytes(weights)
+
+
+def ship(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "recipes" / "ship.py"), *args], capture_output=True, text=True, cwd=REPO, timeout=120)
+
+
+def test_ship_to_another_folder_puts_that_folders_file_home_and_records_both_ends(tmp_path):
+    """A study's best run shipped as the path users load (``--to``), over a campaign that had shipped its own seed."""
+    from bcf_trl.core.shipped import resolve_deploy_file
+
+    campaign, study = tmp_path / "campaign" / "bcf", tmp_path / "study" / "bcf"
+    for seed in (0, 1):
+        fake_reacher_run(campaign / f"seed{seed}", seed, 0.5 + 0.4 * seed, 0.07, f"campaign seed {seed}".encode())
+        fake_reacher_run(study / f"seed{seed}", seed, 1.0, 0.08 + 0.01 * (1 - seed), f"study seed {seed}".encode())
+    assert ship("--runs", str(tmp_path / "campaign"), "--algos", "bcf").returncode == 0
+    assert (campaign / "policy.pt").read_bytes() == b"campaign seed 1"
+
+    for _ in range(2):  # the second time changes nothing
+        proc = ship("--runs", str(tmp_path / "study"), "--algos", "bcf", "--to", str(campaign))
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        # The campaign's seed 1 is home again; the study's seed 0 (more manipulability, same success) is shipped.
+        assert (campaign / "seed1" / "policy.pt").read_bytes() == b"campaign seed 1"
+        assert (campaign / "policy.pt").read_bytes() == b"study seed 0"
+        assert not (study / "seed0" / "policy.pt").exists() and not (study / "policy.pt").exists()
+        assert resolve_deploy_file(study / "seed0" / "policy.pt") == campaign / "policy.pt"
+        assert resolve_deploy_file(campaign / "seed1" / "policy.pt") == campaign / "seed1" / "policy.pt"
+        arrived = json.loads((campaign / "shipped.json").read_text())
+        assert (campaign / arrived["shipped_from"]).resolve() == (study / "seed0" / "policy.pt").resolve()
+        assert arrived["sha256"] == hashlib.sha256(b"study seed 0").hexdigest() and arrived["seed_shipped"] == 0
+        left = json.loads((study / "shipped.json").read_text())
+        assert left["seed"] == 0 and (study / left["shipped_to"]).resolve() == (campaign / "policy.pt").resolve()
+
+    # Shipped in its own folder again: the file comes back from the campaign, whose record of it goes.
+    assert ship("--runs", str(tmp_path / "study"), "--algos", "bcf").returncode == 0
+    assert (study / "policy.pt").read_bytes() == b"study seed 0" and not (campaign / "policy.pt").exists()
+    assert not (campaign / "shipped.json").exists()
+
+
+def test_ship_to_takes_one_algorithm_and_not_its_own_folder(tmp_path):
+    proc = ship("--runs", str(tmp_path), "--algos", "bcf", "sac", "--to", str(tmp_path / "out"))
+    assert proc.returncode != 0 and "--to: ships one algorithm's file, got 2 algorithms" in proc.stderr
+    proc = ship("--runs", str(tmp_path), "--algos", "bcf", "--to", str(tmp_path / "bcf"))
+    assert proc.returncode != 0 and "is the algorithm's own runs folder" in proc.stderr

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,8 @@ from bcf_trl.core.exceptions import CheckpointError
 
 DEPLOY_NAME = "policy.pt"
 SHIPPED_RECORD = "shipped.json"
+SHIPPED_TO = "shipped_to"
+SHIPPED_FROM = "shipped_from"
 _SEED_FOLDER = re.compile(r"seed(\d+)")
 
 
@@ -46,6 +49,11 @@ def shipped_record(algo_dir: str | Path) -> dict[str, Any] | None:
         raise CheckpointError(f"checkpoint: {str(record)!r} is not valid JSON ({err.msg})") from err
 
 
+def shipped_file(algo_dir: str | Path, record: dict[str, Any]) -> Path:
+    """Where the seed named by ``algo_dir``'s record went: ``<algo_dir>/policy.pt``, or its ``shipped_to``."""
+    return Path(os.path.normpath(Path(algo_dir) / record.get(SHIPPED_TO, DEPLOY_NAME)))
+
+
 def shipped_source(path: str | Path) -> Path | None:
     """The shipped file that ``<algo>/seed<k>/policy.pt`` moved to, or None where it did not move.
 
@@ -61,7 +69,7 @@ def shipped_source(path: str | Path) -> Path | None:
     record = shipped_record(algo_dir)
     if record is None or record.get("seed") != int(seed.group(1)) or "sha256" not in record:
         return None
-    shipped = algo_dir / DEPLOY_NAME
+    shipped = shipped_file(algo_dir, record)
     if not shipped.is_file():
         raise CheckpointError(f"checkpoint: {str(path)!r} was shipped as {str(shipped)!r}, which is missing")
     if file_sha256(shipped) != record["sha256"]:
@@ -79,8 +87,8 @@ def resolve_deploy_file(path: str | Path) -> Path:
         path: a deploy file, a checkpoint, or ``<algo>/seed<k>/policy.pt`` of the shipped seed.
 
     Returns:
-        ``path`` or, for the shipped seed whose file moved, ``<algo>/policy.pt`` (checked against
-        the sha256 in ``<algo>/shipped.json``).
+        ``path`` or, for the shipped seed whose file moved, ``<algo>/policy.pt`` or the record's
+        ``shipped_to`` (checked against the sha256 in ``<algo>/shipped.json``).
     """
     path = Path(path)
     if path.exists():
@@ -88,4 +96,14 @@ def resolve_deploy_file(path: str | Path) -> Path:
     return shipped_source(path) or path
 
 
-__all__ = ["DEPLOY_NAME", "SHIPPED_RECORD", "file_sha256", "resolve_deploy_file", "shipped_record", "shipped_source"]
+__all__ = [
+    "DEPLOY_NAME",
+    "SHIPPED_FROM",
+    "SHIPPED_RECORD",
+    "SHIPPED_TO",
+    "file_sha256",
+    "resolve_deploy_file",
+    "shipped_file",
+    "shipped_record",
+    "shipped_source",
+]
