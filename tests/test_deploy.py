@@ -363,8 +363,9 @@ def test_compiled_act_equals_eager_act_under_a_novelty_detector(nav_checkpoint, 
     observations = torch.as_tensor(np.stack([f["observation"] for f in frames]))
     detector = ObservationNovelty(observations[:3] + 0.01 * torch.randn(3, 19, generator=torch.Generator().manual_seed(0)), [0.5, 5.0])
     eager, compiled = load(nav_checkpoint), load(nav_checkpoint)
-    eager._policy.set_novelty(detector)
-    compiled._policy.set_novelty(detector)
+    for deployed in (eager, compiled):
+        policy = deployed._policy
+        policy.set_deployment(policy.share_reduce, policy.ood_gate, None, detector)
     compiled = DeployedBCF(compiled._policy, compiled._shapes, compiled=True)
     shares = []
     for sensors in frames:

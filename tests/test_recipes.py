@@ -20,6 +20,7 @@ from bcf_trl.core.checkpoint import read_file
 
 REPO = Path(__file__).resolve().parents[1]
 TRAIN = REPO / "recipes" / "bcf_sac.py"
+EXPORT = REPO / "recipes" / "export.py"
 EVALUATE = REPO / "recipes" / "evaluate.py"
 # The default configuration's runs: past the 1000-frame warm-up, so that 200 full-size updates of
 # every loss run; no more, for CI's time.
@@ -138,6 +139,26 @@ def test_a_finished_panda_run_deploys_with_the_calibrated_floor_and_one_share(pa
     torch.save({k: v for k, v in state.items() if k != "deployment"}, bare)
     proc = run(REPO / "recipes" / "calibrate_gate.py", "--file", str(bare), "--default-deployment", "--out", str(tmp_path / "redeployed" / "policy.pt"))
     assert last_json(proc.stdout)["ood_gate"] == resolved["ood_gate"]
+
+
+def test_a_run_asked_for_a_detector_deploys_with_it(tmp_path):
+    # deployment.novelty_gate in the run's config: the finished run fits the detector and its checkpoint's BCF
+    # and eval.json's summary carry the same gate (the trainer's finish sets it on the policy it evaluates).
+    from bcf_trl.deploy import load
+
+    run(TRAIN, "env=nav", *TINY, "collector.total_frames=200", "plot=false", "deployment.novelty_gate=[0.9,0.99]",
+        "deployment.calibration_episodes=2", f"hydra.run.dir={tmp_path}")
+    summary = json.loads((tmp_path / "eval.json").read_text())["deployment"]["novelty"]
+    detector = load(tmp_path / "checkpoint.pt")._policy.novelty
+    assert detector is not None and summary["reference_states"] == 2 * 500 == detector.reference.shape[0]
+    np.testing.assert_allclose([detector.low, detector.high], summary["gate"], rtol=1e-6)
+    # The checkpoint loads as its deploy file does (recipes/export.py), the same step for the same sensors.
+    run(EXPORT, f"checkpoint={tmp_path / 'checkpoint.pt'}", f"out={tmp_path / 'policy.pt'}")
+    from_checkpoint, from_file = load(tmp_path / "checkpoint.pt"), load(tmp_path / "policy.pt")
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        sensors = {key: rng.uniform(0.1, 1.0, shape).astype(np.float32) for key, shape in from_file._shapes.items()}
+        np.testing.assert_array_equal(from_checkpoint.act(sensors)[0], from_file.act(sensors)[0])
 
 
 def test_a_calibrated_nav_deploy_file_carries_its_detector(nav_run, tmp_path):

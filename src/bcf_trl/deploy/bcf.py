@@ -69,7 +69,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from bcf_trl.algorithms import get_algorithm
 from bcf_trl.algorithms.agent import make_agent
-from bcf_trl.config.validate import validate_task, with_deploy_sigma_d
+from bcf_trl.config.validate import deployed_config, validate_task, with_deploy_sigma_d
 from bcf_trl.core.checkpoint import load_agent_weights, load_checkpoint
 from bcf_trl.core.exceptions import ConfigError
 from bcf_trl.deploy.base import OBSERVATION, Deployment, frame_sensors
@@ -281,7 +281,8 @@ def load(
             algorithm than BCF, or ``compiled`` and torch.compile failed.
     """
     state = load_checkpoint(checkpoint, trusted=trusted)
-    cfg = dict(state["config"])
+    # A checkpoint deploys as its deploy file: with the deployment its run resolved, not the fusion it explored with.
+    cfg = deployed_config(state["config"], state.get("deployment"))
     env_cfg = dict(cfg.get("env") or {})
     if env_options:
         if not isinstance(env_options, Mapping):

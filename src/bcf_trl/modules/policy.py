@@ -207,9 +207,7 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             )
         self.ensemble_actor = ensemble_actor
         self.prior = prior
-        self.novelty: ObservationNovelty | None = None
-        self.set_deployment(share_reduce, ood_gate, fusion)
-        self.set_novelty(novelty)
+        self.set_deployment(share_reduce, ood_gate, fusion, novelty)
         self.fusion = FusionModule()
         self.mode = mode
         self.in_keys = list(dict.fromkeys([*ensemble_actor.in_keys, *prior.in_keys]))
@@ -225,13 +223,17 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
             "action",
         ]
 
-    def set_deployment(self, share_reduce: str, ood_gate: Sequence[float] | None, fusion: str | None = None) -> None:
-        """Sets ``share_reduce``, ``ood_gate`` and (unless None) ``fusion`` (see the class docstring), checked as the
-        constructor checks them."""
-        if fusion is not None:
-            if fusion not in FUSION_RULES:
-                raise ConfigError(f"fusion: expected one of {FUSION_RULES}, got {fusion!r}")
-            self.fusion_rule = fusion
+    def set_deployment(
+        self,
+        share_reduce: str,
+        ood_gate: Sequence[float] | None,
+        fusion: str | None = None,
+        novelty: ObservationNovelty | None = None,
+    ) -> None:
+        """Sets the deployment: ``share_reduce``, ``ood_gate``, ``novelty`` (None: none) and, unless None,
+        ``fusion`` (see the class docstring), checked together as the constructor checks them."""
+        if fusion is not None and fusion not in FUSION_RULES:
+            raise ConfigError(f"fusion: expected one of {FUSION_RULES}, got {fusion!r}")
         if share_reduce not in SHARE_REDUCTIONS:
             raise ConfigError(f"share_reduce: expected one of {SHARE_REDUCTIONS}, got {share_reduce!r}")
         if self.share_gate is not None and share_reduce in ("pooled", "task"):
@@ -241,18 +243,14 @@ class BCFPolicy(PriorPolicyModes, TensorDictModuleBase):
                 f"share_reduce: 'task' needs a controller that says how far each action moves the task "
                 f"(a task_weight(sensors) method, as the reacher's have); {type(self.prior.controller).__name__} has none"
             )
-        if self.novelty is not None and share_reduce != "none":
-            raise ConfigError(f"share_reduce: a novelty detector mixes per-dimension shares; use none, got {share_reduce!r}")
-        self.share_reduce = share_reduce
-        self.ood_gate = check_share_gate(ood_gate, "ood_gate")
-
-    def set_novelty(self, novelty: ObservationNovelty | None) -> None:
-        """Sets (or, with None, removes) the novelty detector (see the class docstring)."""
         if novelty is not None and not isinstance(novelty, ObservationNovelty):
             raise ConfigError(f"novelty: expected an ObservationNovelty or None, got {type(novelty).__name__}")
-        if novelty is not None and self.share_reduce != "none":
-            raise ConfigError(f"novelty: a novelty detector mixes per-dimension shares; share_reduce must be none, got {self.share_reduce!r}")
-        self.novelty = novelty
+        if novelty is not None and share_reduce != "none":
+            raise ConfigError(f"novelty: a novelty detector mixes per-dimension shares; share_reduce must be none, got {share_reduce!r}")
+        ood_gate = check_share_gate(ood_gate, "ood_gate")
+        if fusion is not None:
+            self.fusion_rule = fusion
+        self.share_reduce, self.ood_gate, self.novelty = share_reduce, ood_gate, novelty
 
     def gaussians(
         self,

@@ -487,11 +487,13 @@ class Trainer:
         deployment = None if interrupted else calibrate_deployment(self.cfg, self.agent.policy)
         if deployment is not None:
             policy = self.agent.policy
+            novelty = deployment.get("novelty")
             policy.set_deployment(
-                deployment["share_reduce"] or policy.share_reduce, deployment["ood_gate"] or policy.ood_gate, deployment["fusion"]
+                deployment["share_reduce"] or policy.share_reduce,
+                deployment["ood_gate"] or policy.ood_gate,
+                deployment["fusion"],
+                None if novelty is None else ObservationNovelty.from_record(novelty).to(self.device),
             )
-            if deployment.get("novelty") is not None:
-                policy.set_novelty(ObservationNovelty.from_record(deployment["novelty"]).to(self.device))
             self.deployment = deployment
             self._checkpoint()
             summaries, rollouts = self.evaluate(keep_rollouts=self.cfg.get("plot", True))
