@@ -271,7 +271,8 @@ NOVELTY_SCREEN = {"30 episodes: product (today)": (SCREENS / "product_mixture_no
                   "30 episodes: product, novelty q90/q99": (SCREENS / "novelty_q90_q99", "bcf"),
                   "50 episodes: policy alone": (SCREENS / "novelty_q90_q99_50ep", "policy"),
                   "50 episodes: product (today, RESULTS §1.2)": (NAV, "bcf"),
-                  "50 episodes: product, novelty q90/q99": (SCREENS / "novelty_q90_q99_50ep", "bcf")}
+                  "50 episodes: product, novelty q90/q99": (SCREENS / "novelty_q90_q99_50ep", "bcf"),
+                  "50 episodes: blend, novelty q90/q99": (SCREENS / "novelty_q90_q99_blend_50ep", "bcf")}
 
 
 def test_navigation_novelty_screen_is_the_committed_cells():
@@ -534,12 +535,12 @@ def test_results_training_under_one_share_table_is_the_committed_cells():
 
 
 def test_default_to_110k_table_is_the_committed_cells():
-    rows = table_after(CONFIDENCE_STUDY, "| reacher, seed 1 trained again, the deployment default |")
+    rows = table_after(CONFIDENCE_STUDY, "| reacher, seeds 0-2 trained again, the deployment default |")
     folders = {"50k frames": REPO / "results" / "panda" / "confidence" / "default_50k" / "deployment",
                "110k frames": REPO / "results" / "panda" / "confidence" / "default_110k" / "deployment"}
     assert [row[0] for row in rows] == list(folders)
     for row in rows:
-        cells = {region: cell_values(folders[row[0]], "bcf", "bcf", region, seeds=(1,)) for region in ("train", "behind", "high")}
+        cells = {region: cell_values(folders[row[0]], "bcf", "bcf", region, seeds=(0, 1, 2)) for region in ("train", "behind", "high")}
         success, ratio = (x.strip() for x in row[1].split(","))
         check_mean_std(success, cells["train"], "success_rate", f"{row[0]} train success")
         check_ratio_to_rrmc(ratio, cells["train"], "train", row[0])
@@ -560,3 +561,20 @@ def test_results_default_trained_again_table_is_the_committed_cells():
         check_ratio_to_rrmc(ratio, cells["train"], "train", row[0])
         check_slashed(row[2], cells["behind"], ("success_rate", "joint_limit_rate"), f"{row[0]} behind", sep=",")
         check_mean_std(row[3], cells["high"], "success_rate", f"{row[0]} high success")
+
+
+def test_nav_behaviour_term_screen_table_is_the_committed_cells():
+    """The study's one-seed screen of a weaker behaviour term late in training, against the default's seed-0 cells."""
+    rows = table_after(CONFIDENCE_STUDY, "| seed 0, 50 episodes per set | train: BCF SPL / success / collisions (share) |")
+    confidence = REPO / "results" / "nav" / "confidence"
+    folders = [NAV, confidence / "bc_schedule_20k" / "deployment", confidence / "bc_schedule01_20k" / "deployment"]
+    assert len(rows) == len(folders)
+    for row, folder in zip(rows, folders):
+        cells = {(region, mode): cell_values(folder, "bcf", mode, region, seeds=(0,))
+                 for region in ("train", "unseen") for mode in ("bcf", "policy")}
+        outcome, share = re.fullmatch(r"(.*) \((.*)\)", row[1]).groups()
+        check_slashed(outcome, cells["train", "bcf"], NAV_OUTCOME, f"{row[0]} train bcf")
+        assert_printed(share, cells["train", "bcf"][0]["prior_share_mean"], f"{row[0]} train share")
+        check_slashed(row[2], cells["train", "policy"], NAV_OUTCOME, f"{row[0]} train policy")
+        check_slashed(row[3], cells["unseen", "bcf"], NAV_OUTCOME, f"{row[0]} unseen bcf")
+        check_slashed(row[4], cells["unseen", "policy"], NAV_OUTCOME, f"{row[0]} unseen policy")
