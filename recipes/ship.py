@@ -50,9 +50,9 @@ def unship(algo_dir: Path) -> None:
         # This folder holds another study's shipped file: that study's folder puts it back.
         unship((algo_dir / record[SHIPPED_FROM]).parent.parent)
         return
-    if record is None or "sha256" not in record or not shipped_file(algo_dir, record).is_file():
+    shipped = None if record is None else shipped_file(algo_dir, record)
+    if record is None or "sha256" not in record or not shipped.is_file():
         return  # nothing was moved here (no file yet, or a copy of an older ship.py that the seed folder still has)
-    shipped = shipped_file(algo_dir, record)
     home = algo_dir / f"seed{int(record['seed'])}" / DEPLOY_NAME
     if home.exists() or file_sha256(shipped) != record["sha256"]:
         fail(f"{algo_dir.name}: {str(shipped)!r} is not the file {SHIPPED_RECORD} says came from {str(home)!r}; "
@@ -111,8 +111,8 @@ def main() -> None:
         }
         if args.to is not None:
             # Paths relative to the folder of each record, so that the pair reads from any checkout.
-            shipped[algo]["file"] = f"moved to {os.path.relpath(target, args.runs / algo)}"
-            shipped[algo][SHIPPED_TO] = os.path.relpath(target, args.runs / algo)
+            went_to = os.path.relpath(target, args.runs / algo)
+            shipped[algo]["file"], shipped[algo][SHIPPED_TO] = f"moved to {went_to}", went_to
             arrived = {key: value for key, value in shipped[algo].items() if key not in ("seed", "file", SHIPPED_TO)}
             arrived = {SHIPPED_FROM: os.path.relpath(source, args.to), "seed_shipped": int(run["seed"]), **arrived}
             (args.to / SHIPPED_RECORD).write_text(json.dumps(arrived, indent=2) + "\n")
