@@ -15,6 +15,7 @@ the campaigns' commits (docs/studies/default_run.md), not here.
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 from typing import Any
@@ -45,24 +46,33 @@ NAV_SWITCH = (
 NAV_SAC_SHARED = "optim.batch_size=100 optim.lr=0.001 optim.n_steps=10 optim.target_entropy=-7"
 PANDA_SAC_SHARED = "optim.batch_size=100 optim.n_steps=10 optim.target_entropy=-7"
 PANDA_RESIDUAL_SHARED = "optim.n_steps=10"
+# Reacher BCF runs trained before the reacher's deployment default (deployment_env/panda.yaml) scored their final
+# evaluation as they trained; these overrides make today's command do the same (the training is unchanged).
+AS_TRAINED = "deployment.fusion=null deployment.share_reduce=null deployment.ood_gate=null"
+# The 50k/110k defaults trained when the default was the product with the pooled share and the floor (no blend yet).
+PRODUCT_DEPLOYMENT = "deployment.fusion=null"
+# Options a run's config.yaml lacks were off when it trained; where one of these is on in today's command it
+# changes what a BCF run's eval.json scores (other algorithms deploy as they trained).
+OFF_WHEN_ABSENT = ("deployment.fusion", "deployment.share_reduce", "deployment.ood_gate", "deployment.novelty_gate")
 
 BASELINES = ("sac", "residual", "kl", "corerl", "mcf", "ibrl", "cheq")
 
 # (run folders, relative to results/, with {k} the seed; the command's overrides; where RESULTS gives it)
 CASES: list[tuple[str, str, str]] = [
     *[(f"nav/{a}/seed{{k}}", f"env=nav algo={a} seed={{k}} {NAV_CAMPAIGN}", "§1") for a in ("bcf", *BASELINES)],
-    *[(f"panda/{a}/seed{{k}}", f"env=panda algo={a} seed={{k}} {PANDA_CAMPAIGN}", "§2.2") for a in ("bcf", *BASELINES)],
+    ("panda/bcf/seed{k}", f"env=panda algo=bcf seed={{k}} {PANDA_CAMPAIGN} {AS_TRAINED}", "§2.2"),
+    *[(f"panda/{a}/seed{{k}}", f"env=panda algo={a} seed={{k}} {PANDA_CAMPAIGN}", "§2.2") for a in BASELINES],
     # §2.3: BCF to 110k frames in phases (the last: the behaviour term off from 80k), residual RL and SAC as long
-    ("panda/budget_110k/bcf_bc0/seed{k}", f"env=panda seed={{k}} collector.total_frames=110000 {PANDA_LONG} algo.bc_weight=0.0", "§2.3"),
+    ("panda/budget_110k/bcf_bc0/seed{k}", f"env=panda seed={{k}} collector.total_frames=110000 {PANDA_LONG} algo.bc_weight=0.0 {AS_TRAINED}", "§2.3"),
     ("panda/budget_110k/residual/seed{k}", f"env=panda algo=residual seed={{k}} collector.total_frames=110000 {PANDA_LONG} {PANDA_RESIDUAL_SHARED}", "§2.3"),
     ("panda/budget_110k/sac/seed{k}", f"env=panda algo=sac seed={{k}} collector.total_frames=110000 {PANDA_LONG} {PANDA_SAC_SHARED}", "§2.3"),
-    ("panda/budget_80k/bcf_bc0.1/seed{k}", f"env=panda seed={{k}} collector.total_frames=80000 {PANDA_LONG} algo.bc_weight=0.1", "§2.3"),
+    ("panda/budget_80k/bcf_bc0.1/seed{k}", f"env=panda seed={{k}} collector.total_frames=80000 {PANDA_LONG} algo.bc_weight=0.1 {AS_TRAINED}", "§2.3"),
     # seed 0 of the 50k budget is the 10k campaign's run resumed at its evaluation period (RESULTS §2.3)
-    ("panda/budget_50k/bcf/seed0", "env=panda seed=0 collector.total_frames=50000 eval.every_frames=2500 eval.episodes=20 checkpoint_every=2500", "§2.3"),
-    *[(f"panda/budget_50k/bcf/seed{k}", f"env=panda seed={k} collector.total_frames=50000 {PANDA_LONG}", "§2.3") for k in (1, 2)],
-    ("panda/confidence/default_50k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=50000 {PANDA_LONG}", "§5.2"),
-    ("panda/confidence/default_110k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=110000 {PANDA_LONG}", "§5.2"),
-    ("panda/confidence/blend_max_50k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=50000 {PANDA_LONG} fusion=blend share_reduce=max", "§5.2"),
+    ("panda/budget_50k/bcf/seed0", f"env=panda seed=0 collector.total_frames=50000 eval.every_frames=2500 eval.episodes=20 checkpoint_every=2500 {AS_TRAINED}", "§2.3"),
+    *[(f"panda/budget_50k/bcf/seed{k}", f"env=panda seed={k} collector.total_frames=50000 {PANDA_LONG} {AS_TRAINED}", "§2.3") for k in (1, 2)],
+    ("panda/confidence/default_50k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=50000 {PANDA_LONG} {PRODUCT_DEPLOYMENT}", "§5.2"),
+    ("panda/confidence/default_110k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=110000 {PANDA_LONG} {PRODUCT_DEPLOYMENT}", "§5.2"),
+    ("panda/confidence/blend_max_50k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=50000 {PANDA_LONG} fusion=blend share_reduce=max {AS_TRAINED}", "§5.2"),
     ("nav/confidence/blend_max_20k/bcf/seed{k}", f"env=nav seed={{k}} {NAV_CAMPAIGN} fusion=blend share_reduce=max", "§5.2"),
     # §3: the ablations on navigation
     *[(f"nav/ablations/sigma_d/bcf_sd{sd}/seed{{k}}", f"env=nav prior.sigma_d={sd} seed={{k}} {NAV_ABLATION}", "§3.1")
@@ -98,6 +108,15 @@ def run_folders(pattern: str) -> list[tuple[Path, int]]:
     return found
 
 
+@functools.lru_cache(maxsize=None)
+def composed_without_seed(command: str) -> dict[str, Any]:
+    """The flat configuration a command composes (the seeds of one case share it)."""
+    tokens = command.split()
+    groups = dict(t.split("=", 1) for t in tokens if t.startswith(("env=", "algo=")))
+    others = [t for t in tokens if not t.startswith(("env=", "algo="))]
+    return flat(recipe_config(algo=groups.get("algo", "bcf"), env=groups["env"], overrides=others))
+
+
 RUNS = [(folder, command.format(k=seed), where) for pattern, command, where in CASES for folder, seed in run_folders(pattern)]
 
 
@@ -110,16 +129,20 @@ def test_every_case_names_committed_runs():
 @pytest.mark.parametrize("folder, command, where", RUNS, ids=[str(f.relative_to(RESULTS)) for f, _, _ in RUNS])
 def test_the_results_command_composes_the_committed_configuration(folder: Path, command: str, where: str):
     committed = flat(yaml.safe_load((folder / "config.yaml").read_text()))
-    tokens = command.split()
-    groups = dict(t.split("=", 1) for t in tokens if t.startswith(("env=", "algo=")))
-    others = [t for t in tokens if not t.startswith(("env=", "algo="))]
-    composed = flat(recipe_config(algo=groups.get("algo", "bcf"), env=groups["env"], overrides=others))
+    seed = next(int(t.split("=", 1)[1]) for t in command.split() if t.startswith("seed="))
+    composed = {**composed_without_seed(" ".join(t for t in command.split() if not t.startswith("seed="))), "seed": seed}
     changed = {
         key: (value, composed.get(key, "<no such key>"))
         for key, value in committed.items()
         if key not in NOT_COMPUTED and composed.get(key, "<no such key>") != value
     }
+    switched_on = {
+        key: composed[key]
+        for key in OFF_WHEN_ABSENT
+        if committed["algo.name"] == "bcf" and key not in committed and composed.get(key) is not None
+    }
     assert not changed, f"RESULTS {where}: the command composes, key: (committed, composed): {changed}"
+    assert not switched_on, f"RESULTS {where}: the command switches on what the run trained without: {switched_on}"
     assert committed["threads"] == 1, f"{folder}: trained on {committed['threads']} threads"
 
 
@@ -127,3 +150,9 @@ def test_results_names_the_settings_the_older_sac_and_residual_runs_trained_with
     text = (REPO / "docs" / "RESULTS.md").read_text()
     for settings in (NAV_SAC_SHARED, f"SHARED='{PANDA_SAC_SHARED}'", f"SHARED='{PANDA_RESIDUAL_SHARED}'"):
         assert settings in text, f"docs/RESULTS.md does not give {settings!r}"
+
+
+def test_results_names_how_the_reacher_runs_before_the_deployment_default_deployed():
+    text = (REPO / "docs" / "RESULTS.md").read_text()
+    assert f"AS_TRAINED='{AS_TRAINED}'" in text
+    assert f"collector.total_frames=50000 {PRODUCT_DEPLOYMENT}" in text
