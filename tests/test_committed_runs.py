@@ -28,9 +28,10 @@ from bcf_trl.config.recipe import recipe_config
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "results"
 
-# Keys that do not change what is computed on one CPU thread: where the process shows progress or plots, where
-# the run folder is, and the device, "auto" on the CPU hosts the runs were made on. A run's thread count does
-# change the arithmetic, so it is checked on its own (every committed run used one torch thread).
+# Keys that do not change what is computed on one CPU thread: whether the process shows progress or plots,
+# whether it resumed (a budget's later phase resumes its predecessor), and the device, "auto" on the CPU hosts
+# the runs were made on. A run's thread count does change the arithmetic, so it is checked on its own (every
+# committed run used one torch thread).
 NOT_COMPUTED = {"progress", "plot", "device", "threads", "resume"}
 
 NAV_CAMPAIGN = "collector.total_frames=20000 eval.every_frames=5000 eval.episodes=20 checkpoint_every=5000"
