@@ -51,11 +51,11 @@ def _fields_differ(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str) -> t
     """(fields whose values differ, fields only one side measures), both named ``prefix/field``."""
     differ, one_sided = [], []
     for key in sorted(set(a) | set(b)):
-        if key not in a or key not in b or a[key] is None or b[key] is None or a[key] == "" or b[key] == "":
-            if a.get(key) != b.get(key):
-                one_sided.append(f"{prefix}{key}")
-        elif a[key] != b[key]:
-            differ.append(f"{prefix}{key}")
+        value_a, value_b = a.get(key), b.get(key)  # absent, None and "" (an empty CSV cell): not measured
+        if value_a == value_b:
+            continue
+        measured_by_both = value_a not in (None, "") and value_b not in (None, "")
+        (differ if measured_by_both else one_sided).append(f"{prefix}{key}")
     return differ, one_sided
 
 
