@@ -75,6 +75,8 @@ CASES: list[tuple[str, str, str]] = [
     ("panda/confidence/default_110k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=110000 {PANDA_LONG} {PRODUCT_DEPLOYMENT}", "§5.2"),
     ("panda/confidence/blend_max_50k/bcf/seed{k}", f"env=panda seed={{k}} collector.total_frames=50000 {PANDA_LONG} fusion=blend share_reduce=max {AS_TRAINED}", "§5.2"),
     ("nav/confidence/blend_max_20k/bcf/seed{k}", f"env=nav seed={{k}} {NAV_CAMPAIGN} fusion=blend share_reduce=max", "§5.2"),
+    # §5.1: the critics' disagreement, read from a full checkpoint of nav seed 0 trained again at the defaults
+    ("nav/confidence/critics/run_seed0", f"env=nav seed=0 {NAV_CAMPAIGN}", "§5.1"),
     # §3: the ablations on navigation
     *[(f"nav/ablations/sigma_d/bcf_sd{sd}/seed{{k}}", f"env=nav prior.sigma_d={sd} seed={{k}} {NAV_ABLATION}", "§3.1")
       for sd in ("0.1", "0.25", "0.5", "1.0", "2.0")],
