@@ -61,12 +61,14 @@ def test_a_last_digit_is_a_difference_with_its_relative_size(committed, tmp_path
 
 def test_a_field_or_mode_only_one_side_reports_is_listed_not_counted(committed, tmp_path):
     fresh = tmp_path / "fresh"
-    # the fresh cells evaluate BCF alone ('modes=[bcf]') and report a diagnostic the committed ones predate
+    # the fresh cells evaluate BCF alone ('modes=[bcf]'), report a diagnostic the committed ones predate, and measure
+    # a rate the committed ones wrote as null (not measured then)
+    write_cell(committed, "bcf/seed0/train", {"bcf": {**BCF, "prior_invalid_rate": None}, "policy": POLICY})
     for cell in ("bcf/seed0/train", "bcf/seed0/unseen"):
-        write_cell(fresh, cell, {"bcf": {**BCF, "policy_std_mean": 0.42}})
+        write_cell(fresh, cell, {"bcf": {**BCF, "policy_std_mean": 0.42, "prior_invalid_rate": 0.0}})
     report = compare_cells(committed, fresh)
     assert report["same"] and report["bit_identical"] == 2
-    assert report["one_sided"] == ["bcf/policy_std_mean", "policy (one side evaluates it)"]
+    assert report["one_sided"] == ["bcf/policy_std_mean", "bcf/prior_invalid_rate", "policy (one side evaluates it)"]
 
 
 def test_a_missing_cell_and_a_changed_count_are_not_the_same(committed, tmp_path):

@@ -7,20 +7,38 @@ committed numbers are what the command computes: bit for bit on the host that
 wrote them, and on another host within the rounding of float32 (the largest
 relative difference says how far). A field or a mode only one side reports (a
 diagnostic the older cells predate, a mode the command leaves out) is listed,
-not counted as a difference.
+not counted as a difference; a field is "not measured" by the same rule as in
+the run comparison (absent or ``None``).
 """
 
 from __future__ import annotations
 
 import json
 from collections import Counter
+from collections.abc import Mapping
 from numbers import Real
 from pathlib import Path
 from typing import Any
 
 from bcf_trl.core.exceptions import ConfigError
 
-__all__ = ["compare_cells"]
+__all__ = ["compare_cells", "fields_differ"]
+
+
+def fields_differ(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str) -> tuple[list[str], list[str]]:
+    """(fields whose values differ, fields only one side measures), both named ``prefix/field``.
+
+    The one rule for what "not measured" means, shared by these deployment-cell comparisons and
+    the run comparison (``same_run``).
+    """
+    differ, one_sided = [], []
+    for key in sorted(set(a) | set(b)):
+        value_a, value_b = a.get(key), b.get(key)  # absent, None and "" (an empty CSV cell): not measured
+        if value_a == value_b:
+            continue
+        measured_by_both = value_a not in (None, "") and value_b not in (None, "")
+        (differ if measured_by_both else one_sided).append(f"{prefix}{key}")
+    return differ, one_sided
 
 
 def _relative_difference(a: Any, b: Any) -> float | None:
@@ -66,16 +84,12 @@ def compare_cells(committed: str | Path, fresh: str | Path) -> dict[str, Any]:
                 one_sided.add(f"{mode} (one side evaluates it)")
                 continue
             fields_old, fields_new = modes_old[mode], modes_new[mode]
-            for field in sorted(set(fields_old) | set(fields_new)):
-                if field not in fields_old or field not in fields_new:
-                    one_sided.add(f"{mode}/{field}")
-                    continue
-                value_old, value_new = fields_old[field], fields_new[field]
-                if value_old == value_new:
-                    continue
+            differing, only_one = fields_differ(fields_old, fields_new, "")
+            one_sided.update(f"{mode}/{field}" for field in only_one)
+            for field in differing:
                 equal = False
                 differ[f"{mode}/{field}"] += 1
-                relative = _relative_difference(value_old, value_new)
+                relative = _relative_difference(fields_old[field], fields_new[field])
                 largest = max(largest, float("inf") if relative is None else relative)
         identical += equal
     return {

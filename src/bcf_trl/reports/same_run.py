@@ -23,6 +23,7 @@ from tensordict import TensorDictBase
 
 from bcf_trl.core.checkpoint import read_file
 from bcf_trl.core.exceptions import ConfigError
+from bcf_trl.reports.same_cells import fields_differ
 
 __all__ = ["compare_runs"]
 
@@ -45,18 +46,6 @@ def _tensors(node: Any, path: str = "") -> dict[str, torch.Tensor]:
 def _metrics(folder: Path) -> list[dict[str, str]]:
     with open(folder / "metrics.csv", newline="") as handle:
         return [{k: v for k, v in row.items() if not k.startswith("time/")} for row in csv.DictReader(handle)]
-
-
-def _fields_differ(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str) -> tuple[list[str], list[str]]:
-    """(fields whose values differ, fields only one side measures), both named ``prefix/field``."""
-    differ, one_sided = [], []
-    for key in sorted(set(a) | set(b)):
-        value_a, value_b = a.get(key), b.get(key)  # absent, None and "" (an empty CSV cell): not measured
-        if value_a == value_b:
-            continue
-        measured_by_both = value_a not in (None, "") and value_b not in (None, "")
-        (differ if measured_by_both else one_sided).append(f"{prefix}{key}")
-    return differ, one_sided
 
 
 def compare_runs(run_a: str | Path, run_b: str | Path) -> dict[str, Any]:
@@ -82,7 +71,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path) -> dict[str, Any]:
         if mode not in modes_a or mode not in modes_b:
             eval_differ.append(f"{mode} (only one run evaluates it)")
             continue
-        differ, one_sided = _fields_differ(modes_a[mode], modes_b[mode], f"{mode}/")
+        differ, one_sided = fields_differ(modes_a[mode], modes_b[mode], f"{mode}/")
         eval_differ += differ
         eval_one_sided += one_sided
 
@@ -91,7 +80,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path) -> dict[str, Any]:
     if len(rows_a) != len(rows_b):
         metric_differ.append(f"rows: {len(rows_a)} against {len(rows_b)}")
     for row_a, row_b in zip(rows_a, rows_b):
-        differ, one_sided = _fields_differ(row_a, row_b, "")
+        differ, one_sided = fields_differ(row_a, row_b, "")
         metric_differ += [f"frames {row_a.get('frames')}: {name}" for name in differ]
         metric_one_sided.update(one_sided)
 
